@@ -1,0 +1,282 @@
+"""Environmental disturbances: current, waves, wind (SPEC section 4, paper eqs 9-20).
+
+The disturbance *states* (current speed V_c, wave oscillators x_F, x_N, drifts d_F,
+d_N) are integrated together with the plant (see `sim_bridge.plant`); this module
+holds their parameters, the seeded zero-order-held noise, and the force formulas.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from usv_companion.config.loader import (
+    ConfigError,
+    config_dir,
+    from_mapping,
+    load_yaml,
+    require_nonnegative,
+    require_positive,
+)
+from usv_companion.config.vehicle import WindGeometry
+from usv_companion.core.xp import Namespace
+
+
+@dataclass(frozen=True)
+class CurrentParams:
+    """Gauss-Markov current, eqs (9)-(10)."""
+
+    enabled: bool
+    mu_c: float
+    sigma_w_c: float
+    beta_c: float
+    scale: float
+    V_c0: float
+
+    def validate(self) -> None:
+        require_positive("mu_c", self.mu_c)
+        require_nonnegative("sigma_w_c", self.sigma_w_c)
+
+
+@dataclass(frozen=True)
+class WaveParams:
+    """Second-order wave force and moment models, eqs (11)-(16)."""
+
+    enabled: bool
+    K_w: float
+    lambda_w: float
+    omega_0: float
+    sigma_w_F1: float
+    sigma_w_F2: float
+    sigma_w_N1: float
+    sigma_w_N2: float
+    beta_wave: float
+    d_F_max: float
+    d_N_max: float
+    gravity: float
+
+    def validate(self) -> None:
+        for k in ("K_w", "lambda_w", "omega_0", "gravity", "d_F_max", "d_N_max"):
+            require_positive(k, getattr(self, k))
+        for k in ("sigma_w_F1", "sigma_w_F2", "sigma_w_N1", "sigma_w_N2"):
+            require_nonnegative(k, getattr(self, k))
+
+
+@dataclass(frozen=True)
+class WindParams:
+    """Wind load, eqs (17)-(20) with Fossen's sign on C_X."""
+
+    enabled: bool
+    V_w: float
+    beta_wind: float
+    rho_a: float
+    CD_lAF_head: float
+    CD_lAF_tail: float
+    CD_t: float
+    delta: float
+    C_N_slope: float
+
+    def validate(self) -> None:
+        require_nonnegative("V_w", self.V_w)
+        for k in ("rho_a", "CD_lAF_head", "CD_lAF_tail", "CD_t"):
+            require_positive(k, getattr(self, k))
+
+
+@dataclass(frozen=True)
+class DisturbanceParams:
+    """One preset of `config/disturbances.yaml`."""
+
+    noise_rate_hz: float
+    current: CurrentParams
+    waves: WaveParams
+    wind: WindParams
+
+    def validate(self) -> None:
+        require_positive("noise_rate_hz", self.noise_rate_hz)
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def preset_names(path: str | Path | None = None) -> list[str]:
+    p = Path(path) if path is not None else config_dir() / "disturbances.yaml"
+    presets = load_yaml(p).get("presets", {})
+    return sorted(presets) if isinstance(presets, dict) else []
+
+
+def load_disturbances(name: str, path: str | Path | None = None) -> DisturbanceParams:
+    """Resolve preset `name` (following `base:` links) and validate it."""
+    p = Path(path) if path is not None else config_dir() / "disturbances.yaml"
+    presets = load_yaml(p).get("presets")
+    if not isinstance(presets, dict):
+        raise ConfigError("presets", "missing or not a mapping", str(p))
+    if name not in presets:
+        known = ", ".join(sorted(presets))
+        raise ConfigError("presets", f"unknown preset {name!r} (known: {known})", str(p))
+    seen: list[str] = []
+    raw: dict[str, Any] = {}
+    cur: str | None = name
+    chain: list[dict[str, Any]] = []
+    while cur is not None:
+        if cur in seen:
+            raise ConfigError(f"presets.{cur}.base", "circular base", str(p))
+        seen.append(cur)
+        entry = presets.get(cur)
+        if not isinstance(entry, dict):
+            raise ConfigError(f"presets.{cur}", "unknown or not a mapping", str(p))
+        entry = dict(entry)
+        cur = entry.pop("base", None)
+        chain.append(entry)
+    for entry in reversed(chain):
+        raw = _merge(raw, entry)
+    try:
+        return from_mapping(DisturbanceParams, raw, f"presets.{name}")
+    except ConfigError as exc:
+        raise exc.in_source(str(p)) from None
+
+
+# --------------------------------------------------------------------------- noise
+NOISE_SIGNALS = ("w_c", "w_F1", "w_F2", "w_N1", "w_N2")
+NOISE_CHUNK = 256
+
+
+class HeldNoise:
+    """Seeded zero-mean Gaussian signals, drawn at `rate_hz` and held in between (SPEC 4).
+
+    One seed per vehicle fixes its whole realisation; each signal has its own
+    stream (SeedSequence.spawn), so switching a disturbance off leaves the others
+    unchanged. Samples are drawn in chunks for speed; the values do not depend on
+    the chunking or on the batch size.
+    """
+
+    def __init__(self, params: DisturbanceParams, seeds: int | Sequence[int], batch: bool) -> None:
+        seed_list = [int(s) for s in np.atleast_1d(np.asarray(seeds, dtype=np.int64))]
+        self.batch = batch
+        self.rate_hz = params.noise_rate_hz
+        c, w = params.current, params.waves
+        self.sigmas = np.array(
+            [
+                c.sigma_w_c if c.enabled else 0.0,
+                w.sigma_w_F1 if w.enabled else 0.0,
+                w.sigma_w_F2 if w.enabled else 0.0,
+                w.sigma_w_N1 if w.enabled else 0.0,
+                w.sigma_w_N2 if w.enabled else 0.0,
+            ]
+        )
+        self._gens = [
+            [np.random.Generator(np.random.PCG64(ss)) for ss in np.random.SeedSequence(s).spawn(5)]
+            for s in seed_list
+        ]
+        self._buf = np.zeros((len(NOISE_SIGNALS), len(seed_list), NOISE_CHUNK))
+        self._pos = NOISE_CHUNK
+        self.index = -1
+        self.values: tuple[Any, ...] = tuple(0.0 for _ in NOISE_SIGNALS)
+
+    def _refill(self) -> None:
+        for v, gens in enumerate(self._gens):
+            for k, g in enumerate(gens):
+                self._buf[k, v, :] = g.standard_normal(NOISE_CHUNK)
+        self._buf *= self.sigmas[:, None, None]
+        self._pos = 0
+
+    def at(self, t: float) -> tuple[Any, ...]:
+        """The held sample values at time t (t must not decrease)."""
+        j = math.floor(t * self.rate_hz + 1e-9)
+        while self.index < j:
+            if self._pos >= NOISE_CHUNK:
+                self._refill()
+            col = self._buf[:, :, self._pos]
+            self._pos += 1
+            self.index += 1
+            if self.batch:
+                self.values = tuple(col[k].copy() for k in range(len(NOISE_SIGNALS)))
+            else:
+                self.values = tuple(float(col[k, 0]) for k in range(len(NOISE_SIGNALS)))
+        return self.values
+
+
+# --------------------------------------------------------------------------- forces
+class DisturbanceModel:
+    """Force formulas and state derivatives of eqs (9)-(20), for one preset.
+
+    Angles enter through cos/sin of (beta - psi), expanded with the precomputed
+    cos/sin of each beta so each call needs only cos(psi), sin(psi).
+    """
+
+    def __init__(self, params: DisturbanceParams, geometry: WindGeometry, xp: Namespace) -> None:
+        self.params = params
+        self.xp = xp
+        c, w, a = params.current, params.waves, params.wind
+        self.current_on = c.enabled
+        self.waves_on = w.enabled
+        self.wind_on = a.enabled
+        self.mu_c = c.mu_c
+        self.current_scale = c.scale
+        self.cb_c, self.sb_c = math.cos(c.beta_c), math.sin(c.beta_c)
+        self.cb_v, self.sb_v = math.cos(w.beta_wave), math.sin(w.beta_wave)
+        self.cb_w, self.sb_w = math.cos(a.beta_wind), math.sin(a.beta_wind)
+        self.K_w = w.K_w
+        self.two_lambda = 2.0 * w.lambda_w
+        self.omega_0 = w.omega_0
+        self.omega_0_sq_g = w.omega_0**2 / w.gravity
+        self.V_w = a.V_w
+        self.q_factor = 0.5 * a.rho_a
+        self.A_FW, self.A_LW, self.L_OA = geometry.A_FW, geometry.A_LW, geometry.L_OA
+        self.area_ratio = geometry.A_FW / geometry.A_LW
+        self.cd_head, self.cd_tail, self.CD_t = a.CD_lAF_head, a.CD_lAF_tail, a.CD_t
+        self.half_delta = 0.5 * a.delta
+        self.cn_slope = a.C_N_slope
+
+    def current_velocity(self, V_c: Any, cpsi: Any, spsi: Any) -> tuple[Any, Any]:
+        """nu_c in the body frame, eq (10) (times the preset's scale)."""
+        Vs = self.current_scale * V_c
+        cb, sb = self.cb_c, self.sb_c
+        return Vs * (cb * cpsi + sb * spsi), Vs * (sb * cpsi - cb * spsi)
+
+    def wind_load(self, u: Any, v: Any, cpsi: Any, spsi: Any) -> tuple[Any, Any, Any]:
+        """tau_wind, eqs (17)-(20), with Fossen's minus sign on C_X (SPEC 4)."""
+        xp = self.xp
+        u_w = self.V_w * (self.cb_w * cpsi + self.sb_w * spsi)
+        v_w = self.V_w * (self.sb_w * cpsi - self.cb_w * spsi)
+        u_rw = u - u_w
+        v_rw = v - v_w
+        gamma = -xp.atan2(v_rw, u_rw)
+        cg, sg = xp.cos(gamma), xp.sin(gamma)
+        cd_laf = xp.where(xp.abs(gamma) <= 0.5 * math.pi, self.cd_head, self.cd_tail)
+        cd_l = cd_laf * self.area_ratio
+        s2 = 2.0 * sg * cg
+        den = 1.0 - self.half_delta * (1.0 - cd_l / self.CD_t) * s2 * s2
+        C_X = -cd_laf * cg / den
+        C_Y = self.CD_t * sg / den
+        C_N = -self.cn_slope * (gamma - 0.5 * math.pi) * C_Y
+        q = self.q_factor * (u_rw * u_rw + v_rw * v_rw)
+        return q * C_X * self.A_FW, q * C_Y * self.A_LW, q * C_N * self.A_LW * self.L_OA
+
+    def wave_encounter_frequency(self, u: Any, v: Any, c_rel: Any) -> Any:
+        """omega_e of eq (15) with the encounter angle beta_wave - psi (SPEC 4)."""
+        U = self.xp.sqrt(u * u + v * v)
+        return self.xp.abs(self.omega_0 - self.omega_0_sq_g * U * c_rel)
+
+    def wave_relative_angle(self, cpsi: Any, spsi: Any) -> tuple[Any, Any]:
+        """cos, sin of beta_wave - psi."""
+        return self.cb_v * cpsi + self.sb_v * spsi, self.sb_v * cpsi - self.cb_v * spsi
+
+    def wave_load(
+        self, x_F2: Any, x_N2: Any, d_F: Any, d_N: Any, c_rel: Any, s_rel: Any
+    ) -> tuple[Any, Any, Any]:
+        """tau_wave, eqs (12), (14), (16)."""
+        F = x_F2 + d_F
+        return F * c_rel, F * s_rel, x_N2 + d_N

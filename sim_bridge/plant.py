@@ -1,0 +1,224 @@
+"""The simulator's truth model: VTec S-III 3-DOF dynamics with disturbances (SPEC 3).
+
+Eq (8): M nudot + C_RB(nu) nu + C_A(nu_r) nu_r + D(nu_r) nu_r = tau + tau_wind + tau_wave,
+etadot = J(psi) nu (eq 2, 7), nu_r = nu - nu_c. The 13-component state
+    z = (x, y, psi, u, v, r, V_c, x_F1, x_F2, x_N1, x_N2, d_F, d_N)
+is integrated with fixed-step RK4; thrust and noise are held over a step (ZOH).
+Components are floats (one vehicle) or (N,) arrays (a batch): see `usv_companion.core.xp`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+from sim_bridge.disturbances import DisturbanceModel, DisturbanceParams, HeldNoise
+from usv_companion.config.vehicle import VehicleParams
+from usv_companion.core.xp import FLOAT, NUMPY, Namespace
+from usv_companion.model.hydrodynamics import LinearDampingFactors, surge_damping_coefficients
+
+STATE_FIELDS = (
+    "x", "y", "psi", "u", "v", "r", "V_c", "x_F1", "x_F2", "x_N1", "x_N2", "d_F", "d_N",
+)
+N_STATE = len(STATE_FIELDS)
+MAX_DT = 0.01  # SPEC 3: dt <= 0.01 s
+
+
+class Loads(NamedTuple):
+    """Body-frame environmental loads and the current, for plots and telemetry."""
+
+    X_wind: Any
+    Y_wind: Any
+    N_wind: Any
+    X_wave: Any
+    Y_wave: Any
+    N_wave: Any
+    u_c: Any
+    v_c: Any
+
+
+def coriolis_rigid_body(m: Any, u: Any, v: Any, r: Any) -> tuple[Any, Any, Any]:
+    """C_RB(nu) nu of eq (4) with x_G = y_G = 0: C_RB = [[0,0,-mv],[0,0,mu],[mv,-mu,0]]."""
+    return -m * v * r, m * u * r, m * v * u - m * u * v
+
+
+def coriolis_added_mass(
+    vp: VehicleParams, u_r: Any, v_r: Any, r: Any
+) -> tuple[Any, Any, Any]:
+    """C_A(nu_r) nu_r exactly as eq (4) prints it (factor 2 in entries (1,3), (3,1))."""
+    a13 = 2.0 * (vp.Y_vdot * v_r + 0.5 * (vp.Y_rdot + vp.N_vdot) * r)
+    a23 = -vp.X_udot * u_r
+    return a13 * r, a23 * r, -a13 * u_r - a23 * v_r
+
+
+@dataclass
+class PlantModel:
+    """Right-hand side of eq (8) plus the disturbance state equations, for one preset."""
+
+    vp: VehicleParams
+    dist: DisturbanceModel
+    xp: Namespace
+
+    def __post_init__(self) -> None:
+        vp = self.vp
+        self.lin = LinearDampingFactors.from_hull(vp.hull)
+        det = vp.m22 * vp.m33 - vp.m23 * vp.m32
+        # Inverse of M (eq 3): block-diagonal surge, 2x2 sway-yaw block.
+        self.i11 = 1.0 / vp.m11
+        self.i22, self.i23 = vp.m33 / det, -vp.m23 / det
+        self.i32, self.i33 = -vp.m32 / det, vp.m22 / det
+
+    def derivative(
+        self, z: Sequence[Any], tau_u: Any, tau_r: Any, w: Sequence[Any]
+    ) -> tuple[Any, ...]:
+        """dz/dt for state z, thrust (tau_u, tau_r) and held noise w (eq 6-20)."""
+        xp, vp, lin, d = self.xp, self.vp, self.lin, self.dist
+        _x, _y, psi, u, v, r, V_c, x_F1, x_F2, x_N1, x_N2, d_F, d_N = z
+        w_c, w_F1, w_F2, w_N1, w_N2 = w
+        cpsi, spsi = xp.cos(psi), xp.sin(psi)
+        # Relative velocity (eq 10)
+        if d.current_on:
+            u_c, v_c = d.current_velocity(V_c, cpsi, spsi)
+            u_r, v_r = u - u_c, v - v_c
+        else:
+            u_r, v_r = u, v
+        # Damping D(nu_r) nu_r (eq 5, SPEC 2)
+        au, av, ar = xp.abs(u_r), xp.abs(v_r), xp.abs(r)
+        U_r = xp.sqrt(u_r * u_r + v_r * v_r)
+        X_u, X_uu = surge_damping_coefficients(vp.surge_damping, au, xp)
+        Y_v, Y_r, N_v, N_r = lin.k_Yv * av, lin.k_Yr * U_r, lin.k_Nv * U_r, lin.k_Nr * U_r
+        D_u = -(X_u + X_uu * au) * u_r
+        D_v = -(Y_v + vp.Y_vv * av + vp.Y_vr * ar) * v_r - (Y_r + vp.Y_rv * av + vp.Y_rr * ar) * r
+        D_r = -(N_v + vp.N_vv * av + vp.N_vr * ar) * v_r - (N_r + vp.N_rv * av + vp.N_rr * ar) * r
+        # Coriolis (eq 4); C_RB yaw entry m v u - m u v is identically 0
+        crb_u, crb_v, _ = coriolis_rigid_body(vp.m, u, v, r)
+        ca_u, ca_v, ca_r = coriolis_added_mass(vp, u_r, v_r, r)
+        F_u = tau_u - crb_u - ca_u - D_u
+        F_v = -crb_v - ca_v - D_v
+        F_r = tau_r - ca_r - D_r
+        if d.wind_on:
+            Xw, Yw, Nw = d.wind_load(u, v, cpsi, spsi)
+            F_u, F_v, F_r = F_u + Xw, F_v + Yw, F_r + Nw
+        if d.waves_on:
+            c_rel, s_rel = d.wave_relative_angle(cpsi, spsi)
+            omega_e = d.wave_encounter_frequency(u, v, c_rel)
+            we2, damp = omega_e * omega_e, d.two_lambda * omega_e
+            dx_F2 = -we2 * x_F1 - damp * x_F2 + d.K_w * w_F1
+            dx_N2 = -we2 * x_N1 - damp * x_N2 + d.K_w * w_N1
+            Xv, Yv, Nv = d.wave_load(x_F2, x_N2, d_F, d_N, c_rel, s_rel)
+            F_u, F_v, F_r = F_u + Xv, F_v + Yv, F_r + Nv
+        else:
+            dx_F2 = dx_N2 = 0.0 * x_F2
+        dV_c = -d.mu_c * V_c + w_c
+        return (
+            u * cpsi - v * spsi,
+            u * spsi + v * cpsi,
+            r,
+            self.i11 * F_u,
+            self.i22 * F_v + self.i23 * F_r,
+            self.i32 * F_v + self.i33 * F_r,
+            dV_c,
+            x_F2,
+            dx_F2,
+            x_N2,
+            dx_N2,
+            w_F2,
+            w_N2,
+        )
+
+    def loads(self, z: Sequence[Any]) -> Loads:
+        """Body-frame disturbance loads at state z (for plots, eqs 10, 16, 17)."""
+        xp, d = self.xp, self.dist
+        psi, u, v, V_c, x_F2, x_N2, d_F, d_N = (z[i] for i in (2, 3, 4, 6, 8, 10, 11, 12))
+        cpsi, spsi = xp.cos(psi), xp.sin(psi)
+        zero = 0.0 * u
+        u_c, v_c = d.current_velocity(V_c, cpsi, spsi) if d.current_on else (zero, zero)
+        wind = d.wind_load(u, v, cpsi, spsi) if d.wind_on else (zero, zero, zero)
+        if d.waves_on:
+            wave = d.wave_load(x_F2, x_N2, d_F, d_N, *d.wave_relative_angle(cpsi, spsi))
+        else:
+            wave = (zero, zero, zero)
+        return Loads(*wind, *wave, u_c, v_c)
+
+
+class Plant:
+    """Stateful RK4 integrator of `PlantModel` with seeded held noise.
+
+    `step(dt, tau_u, tau_r)` advances time by dt with thrust held (ZOH). For a batch,
+    pass `seeds` as a sequence and `xp=NUMPY`; components are then (N,) arrays.
+    """
+
+    def __init__(
+        self,
+        vp: VehicleParams,
+        dist: DisturbanceParams,
+        seeds: int | Sequence[int] = 0,
+        xp: Namespace | None = None,
+        eta0: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        nu0: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        batch = not isinstance(seeds, int)
+        self.xp = xp if xp is not None else (NUMPY if batch else FLOAT)
+        if batch != (self.xp is NUMPY):
+            raise ValueError("a batch of seeds needs the NUMPY namespace, one seed FLOAT")
+        self.batch_size = len(seeds) if batch else 1  # type: ignore[arg-type]
+        self.model = PlantModel(vp, DisturbanceModel(dist, vp.wind_geometry, self.xp), self.xp)
+        self.noise = HeldNoise(dist, seeds, batch)
+        self.d_F_max = dist.waves.d_F_max
+        self.d_N_max = dist.waves.d_N_max
+        init = [*eta0, *nu0, dist.current.V_c0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        if batch:
+            import numpy as np
+
+            self.z = np.tile(np.asarray(init, dtype=float)[:, None], (1, self.batch_size))
+        else:
+            self.z = tuple(float(c) for c in init)
+        self.t = 0.0
+        self.k = 0
+
+    @property
+    def state(self) -> Any:
+        return self.z
+
+    def component(self, name: str) -> Any:
+        return self.z[STATE_FIELDS.index(name)]
+
+    def step(self, dt: float, tau_u: Any, tau_r: Any) -> None:
+        """One RK4 step of length dt (<= 0.01 s) with tau and noise held."""
+        if not 0.0 < dt <= MAX_DT + 1e-12:
+            raise ValueError(f"dt must be in (0, {MAX_DT}], got {dt}")
+        xp, f = self.xp, self.model.derivative
+        w = self.noise.at(self.t)
+        z = self.z
+        k1 = xp.pack(f(z, tau_u, tau_r, w))
+        k2 = xp.pack(f(xp.axpy(0.5 * dt, k1, z), tau_u, tau_r, w))
+        k3 = xp.pack(f(xp.axpy(0.5 * dt, k2, z), tau_u, tau_r, w))
+        k4 = xp.pack(f(xp.axpy(dt, k3, z), tau_u, tau_r, w))
+        if xp is FLOAT:
+            h6 = dt / 6.0
+            z = tuple(
+                [zi + h6 * (a + 2.0 * b + 2.0 * c + e) for zi, a, b, c, e in zip(z, k1, k2, k3, k4)]
+            )
+            z = _clamp_drifts_float(z, self.d_F_max, self.d_N_max)
+        else:
+            z = z + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            z[11] = xp.clip(z[11], -self.d_F_max, self.d_F_max)
+            z[12] = xp.clip(z[12], -self.d_N_max, self.d_N_max)
+        self.z = z
+        self.k += 1
+        self.t += dt
+
+    def loads(self) -> Loads:
+        return self.model.loads(self.z)
+
+
+def _clamp_drifts_float(z: tuple[float, ...], f_max: float, n_max: float) -> tuple[float, ...]:
+    d_F, d_N = z[11], z[12]
+    if -f_max <= d_F <= f_max and -n_max <= d_N <= n_max:
+        return z
+    zl = list(z)
+    zl[11] = min(max(d_F, -f_max), f_max)
+    zl[12] = min(max(d_N, -n_max), n_max)
+    return tuple(zl)
+

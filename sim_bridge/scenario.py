@@ -1,0 +1,176 @@
+"""Headless closed-loop runs of the paper's experiments (SPEC 7): one vehicle or a batch.
+
+`run_scenario` wires the plant (`sim_bridge.plant`) to the onboard control pipeline
+(`usv_companion.pipeline`) exactly as the service does, minus the MAVLink link:
+perfect state feedback at the control rate, thrust held over each plant step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim_bridge.disturbances import DisturbanceParams
+from sim_bridge.plant import Plant
+from usv_companion.config.control import ControlConfig
+from usv_companion.config.loader import (
+    ConfigError,
+    config_dir,
+    from_mapping,
+    load_yaml,
+    require_positive,
+)
+from usv_companion.config.vehicle import VehicleParams
+from usv_companion.control.types import Reference
+from usv_companion.core.xp import FLOAT, NUMPY
+from usv_companion.metrics import MetricsAccumulator
+from usv_companion.pipeline import BoatState, ControlPipeline
+from usv_companion.trajectory.analytic import LissajousTrajectory
+
+SCENARIO_NAMES = ("speed-heading", "trajectory")
+
+
+@dataclass(frozen=True)
+class SpeedHeadingRef:
+    """u_d constant; psi_d = A sin(omega t) + offset with exact derivatives (paper 5.1)."""
+
+    u_d: float
+    psi_amplitude: float
+    psi_omega_over_pi: float
+    psi_offset: float
+
+    def at(self, t: float) -> Reference:
+        w = self.psi_omega_over_pi * math.pi
+        A = self.psi_amplitude
+        s, c = math.sin(w * t), math.cos(w * t)
+        return Reference(self.u_d, 0.0, A * s + self.psi_offset, A * w * c, -A * w * w * s)
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    A_x: float
+    w_x_over_pi: float
+    A_y: float
+    w_y_over_pi: float
+    c_y: float
+
+    def build(self, duration: float) -> LissajousTrajectory:
+        return LissajousTrajectory(
+            self.A_x, self.w_x_over_pi * math.pi, self.A_y, self.w_y_over_pi * math.pi,
+            self.c_y, duration,
+        )
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    duration_s: float
+    dt: float
+    disturbances: str
+    eta0: tuple[float, float, float]
+    nu0: tuple[float, float, float]
+    speed_heading: SpeedHeadingRef | None = None
+    trajectory: TrajectorySpec | None = None
+
+    def validate(self) -> None:
+        require_positive("duration_s", self.duration_s)
+        if not 0.0 < self.dt <= 0.01:
+            raise ConfigError("dt", f"must be in (0, 0.01] (SPEC 3), got {self.dt}")
+        if (self.speed_heading is None) == (self.trajectory is None):
+            raise ConfigError("speed_heading", "exactly one of speed_heading, trajectory")
+
+
+def load_scenario(name: str, path: str | Path | None = None) -> ScenarioSpec:
+    p = Path(path) if path is not None else config_dir() / "scenarios.yaml"
+    data = load_yaml(p).get("scenarios", {})
+    if name not in data:
+        raise ConfigError(
+            "scenario", f"unknown scenario {name!r} (known: {', '.join(sorted(data))})"
+        )
+    try:
+        return from_mapping(ScenarioSpec, data[name], f"scenarios.{name}")
+    except ConfigError as exc:
+        raise exc.in_source(str(p)) from None
+
+
+TRACE_FIELDS = (
+    "t", "x", "y", "psi", "u", "v", "r", "x_d", "y_d", "u_d", "psi_d", "e_u", "e_psi",
+    "s_u", "s_psi", "K1_u", "K1_psi", "T_port", "T_stbd", "X_wind", "Y_wind", "N_wind",
+    "X_wave", "Y_wave", "N_wave", "u_c", "v_c",
+)
+
+
+@dataclass
+class RunResult:
+    metrics: dict[str, Any]
+    trace: dict[str, np.ndarray] | None = None
+
+
+def run_scenario(
+    spec: ScenarioSpec,
+    control: ControlConfig,
+    plant_params: VehicleParams,
+    nominal_params: VehicleParams,
+    disturbances: DisturbanceParams,
+    seeds: int | Sequence[int] = 0,
+    duration_s: float | None = None,
+    record: bool = False,
+) -> RunResult:
+    """Run one vehicle (int seed) or a batch (sequence of seeds) of a scenario.
+
+    The plant uses `plant_params` (possibly per-vehicle arrays for a batch); the
+    controller only ever sees `nominal_params`.
+    """
+    batch = not isinstance(seeds, int)
+    xp = NUMPY if batch else FLOAT
+    duration = spec.duration_s if duration_s is None else duration_s
+    dt = spec.dt
+    n_steps = int(round(duration / dt))
+    plant = Plant(plant_params, disturbances, seeds, xp, spec.eta0, spec.nu0)
+    pipe = ControlPipeline(control, nominal_params, xp)
+    pipe.reset()
+    traj = spec.trajectory.build(duration) if spec.trajectory is not None else None
+    sh = spec.speed_heading
+    acc = MetricsAccumulator(xp, track_overshoot=sh is not None, track_position=traj is not None)
+    rows: list[tuple[float, ...]] | None = [] if record and not batch else None
+    wall0 = time.perf_counter()
+    sqrt = xp.sqrt
+    for k in range(n_steps):
+        t = k * dt
+        z = plant.z
+        s = BoatState(z[0], z[1], z[2], z[3], z[4], z[5])
+        if traj is not None:
+            p = traj.sample(t)
+            out = pipe.step_trajectory(dt, p, s)
+            ex, ey = s.x - p.x, s.y - p.y
+            pos_err = sqrt(ex * ex + ey * ey)
+        else:
+            out = pipe.step_reference(dt, sh.at(t), s)  # type: ignore[union-attr]
+            pos_err = None
+        tau_u, tau_r = pipe.forces(out)
+        acc.update(t, dt, out.e_u, out.e_psi, s.u, out.u_d, out.saturated,
+                   out.T_port, out.T_stbd, pos_err)
+        if rows is not None:
+            ld = plant.loads()
+            xd, yd = (p.x, p.y) if traj is not None else (math.nan, math.nan)
+            rows.append((
+                t, s.x, s.y, FLOAT.wrap(s.psi), s.u, s.v, s.r, xd, yd, out.u_d, out.psi_d,
+                out.e_u, out.e_psi, out.s_u, out.s_psi, out.K1_u, out.K1_psi,
+                out.T_port, out.T_stbd, *ld,
+            ))
+        plant.step(dt, tau_u, tau_r)
+    wall = time.perf_counter() - wall0
+    trace = None
+    if rows is not None:
+        arr = np.asarray(rows, dtype=float)
+        trace = {name: arr[:, i] for i, name in enumerate(TRACE_FIELDS)}
+    return RunResult(acc.result(wall), trace)
+
+
+def with_overrides(spec: ScenarioSpec, disturbances: str | None) -> ScenarioSpec:
+    return replace(spec, disturbances=disturbances) if disturbances else spec

@@ -1,0 +1,140 @@
+"""Controller, guidance and reference-filter settings (`config/control.yaml`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Literal
+
+from usv_companion.config.loader import (
+    ConfigError,
+    config_dir,
+    load_section,
+    load_yaml,
+    require_odd_exponents,
+    require_positive,
+)
+
+ControllerName = Literal["aitsmc", "asmc"]
+CONTROLLER_NAMES: tuple[str, ...] = ("aitsmc", "asmc")
+
+
+@dataclass(frozen=True)
+class AdaptiveGains:
+    """Adaptive law (34) and auxiliary control (33): k_theta, mu, K_min, K_max, K2."""
+
+    k_theta: float
+    mu: float
+    K_min: float
+    K_max: float
+    K2: float
+
+    def validate(self) -> None:
+        for k in ("k_theta", "mu", "K_min", "K2"):
+            require_positive(k, getattr(self, k))
+        if self.K_max < self.K_min:
+            raise ConfigError("K_max", f"must be >= K_min ({self.K_min}), got {self.K_max}")
+
+
+@dataclass(frozen=True)
+class SurgeGains(AdaptiveGains):
+    """AITSMC surge surface, eqs (29)-(30): alpha_u, q_u, p_u."""
+
+    alpha: float
+    q: int
+    p: int
+
+    def validate(self) -> None:
+        super().validate()
+        require_positive("alpha", self.alpha)
+        require_odd_exponents("", self.q, self.p)
+
+
+@dataclass(frozen=True)
+class HeadingGains(SurgeGains):
+    """AITSMC heading surface, eqs (39)-(40): adds beta_psi."""
+
+    beta: float
+
+    def validate(self) -> None:
+        super().validate()
+        require_positive("beta", self.beta)
+
+
+@dataclass(frozen=True)
+class AitsmcGains:
+    surge: SurgeGains
+    heading: HeadingGains
+
+
+@dataclass(frozen=True)
+class AsmcGains:
+    """ASMC baseline surfaces (SPEC 5.2); adaptive terms are shared with AITSMC."""
+
+    lambda_u: float
+    lambda_psi: float
+
+    def validate(self) -> None:
+        require_positive("lambda_u", self.lambda_u)
+        require_positive("lambda_psi", self.lambda_psi)
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    type: ControllerName
+    aitsmc: AitsmcGains
+    asmc: AsmcGains
+
+
+@dataclass(frozen=True)
+class GuidanceParams:
+    """Trajectory-tracking guidance, eqs (44)-(48)."""
+
+    k_U: float
+    Delta_L: float
+    u_max: float
+    still_speed: float
+
+    def validate(self) -> None:
+        for k in ("k_U", "Delta_L", "u_max", "still_speed"):
+            require_positive(k, getattr(self, k))
+
+
+@dataclass(frozen=True)
+class ReferenceFilterParams:
+    """Second-order linear differentiator for reference derivatives (SPEC 5.1)."""
+
+    omega_n: float
+    zeta: float
+
+    def validate(self) -> None:
+        require_positive("omega_n", self.omega_n)
+        require_positive("zeta", self.zeta)
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    controller: ControllerSettings
+    guidance: GuidanceParams
+    reference_filter: ReferenceFilterParams
+
+    def with_controller(self, name: str) -> ControlConfig:
+        if name not in CONTROLLER_NAMES:
+            raise ConfigError(
+                "controller.type", f"unknown controller {name!r} (known: aitsmc, asmc)"
+            )
+        return replace(self, controller=replace(self.controller, type=name))  # type: ignore[arg-type]
+
+
+def control_from_mapping(data: dict, source: str) -> ControlConfig:
+    """Build ControlConfig from the top-level mapping of a control YAML file."""
+    return ControlConfig(
+        controller=load_section(ControllerSettings, data, "controller", source),
+        guidance=load_section(GuidanceParams, data, "guidance", source),
+        reference_filter=load_section(ReferenceFilterParams, data, "reference_filter", source),
+    )
+
+
+def load_control(path: str | Path | None = None) -> ControlConfig:
+    p = Path(path) if path is not None else config_dir() / "control.yaml"
+    return control_from_mapping(load_yaml(p), str(p))

@@ -1,0 +1,1 @@
+"""Surge and heading controllers (AITSMC, ASMC) and thrust allocation."""

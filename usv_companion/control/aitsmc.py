@@ -1,0 +1,74 @@
+"""Adaptive integral terminal sliding mode control (the paper's section 3).
+
+Notation: e_u = u_d - u, e_psi = wrap(psi_d - psi), edot_psi = r_d - r;
+s_u = e_u + alpha_u e_I,u (eq 29), s_psi = edot_psi + beta_psi e_psi + alpha_psi e_I,psi
+(eq 39); e_I are the integral terminal states (eqs 30, 40); K1 the adaptive gains (34).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from usv_companion.config.control import AitsmcGains
+from usv_companion.config.vehicle import VehicleParams
+from usv_companion.control.adaptive import advance_gain, auxiliary_control, signed_power
+from usv_companion.control.nominal import NominalModel
+from usv_companion.control.types import ControlOutput, Measurement, Reference
+from usv_companion.core.xp import Namespace
+
+
+class Aitsmc:
+    """AITSMC surge (eqs 26-35) and heading (eqs 36-43) controller.
+
+    State: e_I_u, e_I_psi, K1_u, K1_psi. After `reset()` the next `step` sets the
+    integral states so that s(0) = 0 (SPEC 5.1) and K1 = K_min.
+    """
+
+    name = "aitsmc"
+
+    def __init__(self, gains: AitsmcGains, vp: VehicleParams, xp: Namespace) -> None:
+        self.gu, self.gp = gains.surge, gains.heading
+        self.model = NominalModel(vp, xp)
+        self.xp = xp
+        self.exp_u = self.gu.q / self.gu.p
+        self.exp_psi = self.gp.q / self.gp.p
+        self.e_I_u: Any = 0.0
+        self.e_I_psi: Any = 0.0
+        self.K1_u: Any = self.gu.K_min
+        self.K1_psi: Any = self.gp.K_min
+        self.engaged = False
+
+    def reset(self) -> None:
+        self.engaged = False
+
+    def step(self, dt: float, ref: Reference, meas: Measurement) -> ControlOutput:
+        xp, gu, gp, model = self.xp, self.gu, self.gp, self.model
+        u, v, r, psi = meas
+        e_u = ref.u_d - u
+        e_psi = xp.wrap(ref.psi_d - psi)
+        edot_psi = ref.r_d - r
+        if not self.engaged:
+            self.e_I_u = -e_u / gu.alpha
+            self.e_I_psi = -(edot_psi + gp.beta * e_psi) / gp.alpha
+            self.K1_u = gu.K_min + 0.0 * e_u
+            self.K1_psi = gp.K_min + 0.0 * e_psi
+            self.engaged = True
+        # Surge, eqs (29)-(33)
+        s_u = e_u + gu.alpha * self.e_I_u
+        eIdot_u = signed_power(e_u, self.exp_u, xp)
+        ua_u = auxiliary_control(self.K1_u, gu.K2, s_u, xp)
+        tau_u = (-model.f_u(u, v, r) + ref.udot_d + gu.alpha * eIdot_u - ua_u) / model.g_u
+        # Heading, eqs (39)-(43)
+        s_psi = edot_psi + gp.beta * e_psi + gp.alpha * self.e_I_psi
+        eIdot_psi = signed_power(e_psi, self.exp_psi, xp)
+        ua_psi = auxiliary_control(self.K1_psi, gp.K2, s_psi, xp)
+        tau_r = (
+            -model.f_psi(u, v, r) + ref.rdot_d + gp.beta * edot_psi + gp.alpha * eIdot_psi - ua_psi
+        ) / model.g_psi
+        out = ControlOutput(tau_u, tau_r, e_u, e_psi, s_u, s_psi, self.K1_u, self.K1_psi)
+        # Integrate e_I (eqs 30, 40) and K1 (eq 34)
+        self.e_I_u = self.e_I_u + dt * eIdot_u
+        self.e_I_psi = self.e_I_psi + dt * eIdot_psi
+        self.K1_u = advance_gain(self.K1_u, s_u, gu, dt, xp)
+        self.K1_psi = advance_gain(self.K1_psi, s_psi, gp, dt, xp)
+        return out

@@ -1,0 +1,1 @@
+"""The numerical core's foundations: the array namespace and angle helpers."""

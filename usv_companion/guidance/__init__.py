@@ -1,0 +1,1 @@
+"""Trajectory-tracking guidance (eqs 44-48) and reference differentiators."""

@@ -1,0 +1,43 @@
+"""Trajectory-tracking guidance law of Huang et al. (2019), paper eqs (44)-(48), SPEC 6."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+from usv_companion.config.control import GuidanceParams
+from usv_companion.core.xp import Namespace
+from usv_companion.trajectory.base import TrajectoryPoint
+
+
+class GuidanceOutput(NamedTuple):
+    u_d: Any
+    psi_d: Any  # wrapped to (-pi, pi]
+    x_e: Any  # along-track error (eq 44)
+    y_e: Any  # cross-track error (eq 44)
+    gamma_p: Any  # desired path angle
+    U_d: Any  # desired speed |pdot_d|
+
+
+class TrajectoryGuidance:
+    """Stateless map from (p_d(t), pdot_d(t), boat state) to (u_d, psi_d)."""
+
+    def __init__(self, params: GuidanceParams, xp: Namespace) -> None:
+        self.p = params
+        self.xp = xp
+
+    def step(self, ref: TrajectoryPoint, x: Any, y: Any, u: Any, v: Any) -> GuidanceOutput:
+        xp, p = self.xp, self.p
+        gamma_p = xp.atan2(ref.ydot, ref.xdot)
+        U_d = xp.sqrt(ref.xdot * ref.xdot + ref.ydot * ref.ydot)
+        cg, sg = xp.cos(gamma_p), xp.sin(gamma_p)
+        dx, dy = x - ref.x, y - ref.y
+        x_e = cg * dx + sg * dy  # eq (44)
+        y_e = -sg * dx + cg * dy
+        L = p.Delta_L
+        U_pseudo = (U_d - p.k_U * x_e) * xp.sqrt(y_e * y_e + L * L) / L  # eq (46)
+        u_sq = xp.maximum(U_pseudo * U_pseudo - v * v, 0.0)
+        u_d = xp.where(U_pseudo > 0.0, xp.clip(xp.sqrt(u_sq), 0.0, p.u_max), 0.0)  # eqs 45, 48
+        moving = u * u + v * v > p.still_speed * p.still_speed
+        beta = xp.where(moving, xp.atan2(v, u), 0.0)  # sideslip
+        psi_d = xp.wrap(gamma_p + xp.atan(-y_e / L) - beta)  # eq (47)
+        return GuidanceOutput(u_d, psi_d, x_e, y_e, gamma_p, U_d)

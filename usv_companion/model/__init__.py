@@ -1,0 +1,1 @@
+"""Hydrodynamic coefficient formulas shared by the plant and the controllers' nominal model."""

@@ -1,0 +1,95 @@
+"""One control tick: reference -> guidance -> controller -> allocation (SPEC 5, 6).
+
+The onboard service, the headless scenarios and the campaigns all call this class;
+it does no I/O. Components are floats (one vehicle) or (N,) arrays (a batch).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+from usv_companion.config.control import ControlConfig
+from usv_companion.config.vehicle import VehicleParams
+from usv_companion.control.allocation import Allocator
+from usv_companion.control.registry import make_controller
+from usv_companion.control.types import Measurement, Reference
+from usv_companion.core.xp import Namespace
+from usv_companion.guidance.differentiator import AngleUnwrapper, LinearDifferentiator
+from usv_companion.guidance.tracking import TrajectoryGuidance
+from usv_companion.trajectory.base import TrajectoryPoint
+
+
+class BoatState(NamedTuple):
+    """Measured pose (local NED) and body velocities (FRD)."""
+
+    x: Any
+    y: Any
+    psi: Any
+    u: Any
+    v: Any
+    r: Any
+
+
+class TickOutput(NamedTuple):
+    u_d: Any
+    psi_d: Any
+    e_u: Any
+    e_psi: Any
+    s_u: Any
+    s_psi: Any
+    K1_u: Any
+    K1_psi: Any
+    tau_u: Any
+    tau_r: Any
+    T_port: Any
+    T_stbd: Any
+    saturated: Any
+    x_e: Any
+    y_e: Any
+
+
+class ControlPipeline:
+    """Guidance, controller and allocation with their state; `reset()` at engagement."""
+
+    def __init__(self, cfg: ControlConfig, vp: VehicleParams, xp: Namespace) -> None:
+        self.cfg = cfg
+        self.xp = xp
+        self.controller = make_controller(cfg.controller, vp, xp)
+        self.allocator = Allocator(vp, xp)
+        self.guidance = TrajectoryGuidance(cfg.guidance, xp)
+        self.unwrap = AngleUnwrapper(xp)
+        self.d_psi = LinearDifferentiator(cfg.reference_filter, xp)
+        self.d_u = LinearDifferentiator(cfg.reference_filter, xp)
+
+    def reset(self) -> None:
+        """Re-initialise every state so the next tick starts with s = 0 (SPEC 5.1)."""
+        self.controller.reset()
+        self.unwrap.reset()
+        self.d_psi.reset()
+        self.d_u.reset()
+
+    def _finish(self, dt: float, ref: Reference, s: BoatState, x_e: Any, y_e: Any) -> TickOutput:
+        c = self.controller.step(dt, ref, Measurement(s.u, s.v, s.r, s.psi))
+        th = self.allocator.allocate(c.tau_u, c.tau_r)
+        return TickOutput(
+            ref.u_d, ref.psi_d, c.e_u, c.e_psi, c.s_u, c.s_psi, c.K1_u, c.K1_psi,
+            c.tau_u, c.tau_r, th.T_port, th.T_stbd, th.saturated, x_e, y_e,
+        )
+
+    def step_reference(self, dt: float, ref: Reference, s: BoatState) -> TickOutput:
+        """A tick with speed/heading references given directly (paper 5.1)."""
+        zero = 0.0 * s.x
+        return self._finish(dt, ref, s, zero, zero)
+
+    def step_trajectory(self, dt: float, p: TrajectoryPoint, s: BoatState) -> TickOutput:
+        """A tick tracking p_d(t) through the guidance law, derivatives filtered."""
+        g = self.guidance.step(p, s.x, s.y, s.u, s.v)
+        psi_cont = self.unwrap.step(g.psi_d)
+        r_d, rdot_d = self.d_psi.step(dt, psi_cont)
+        udot_d, _ = self.d_u.step(dt, g.u_d)
+        ref = Reference(g.u_d, udot_d, g.psi_d, r_d, rdot_d)
+        return self._finish(dt, ref, s, g.x_e, g.y_e)
+
+    def forces(self, out: TickOutput) -> tuple[Any, Any]:
+        """tau actually applied after saturation (eq 6)."""
+        return self.allocator.forces(out.T_port, out.T_stbd)

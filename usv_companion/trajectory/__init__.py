@@ -1,0 +1,1 @@
+"""Time-parameterised reference paths: p_d(t) and its derivatives."""
