@@ -29,7 +29,7 @@ class NominalModel:
         return self.g_u * (vp.m22 * v * r + surge_damping_force(vp.surge_damping, u, self.xp))
 
     def f_psi(self, u: Any, v: Any, r: Any) -> Any:
-        """Eq (37): [(Y_vdot - X_udot) u v + N_r|r| |r| r + N_r r] / (I_z - N_rdot), N_r = k_Nr U."""
+        """Eq (37): [(Y_vdot - X_udot) u v + N_r|r| |r| r + N_r r] / m33, N_r = k_Nr U."""
         vp, xp = self.vp, self.xp
         N_r = self.k_Nr * xp.sqrt(u * u + v * v)
         return self.g_psi * ((vp.Y_vdot - vp.X_udot) * u * v + (vp.N_rr * xp.abs(r) + N_r) * r)
