@@ -360,6 +360,49 @@ def test_out_of_sequence_items_are_dropped_and_expected_one_rerequested() -> Non
     assert server.items == tuple(items)
 
 
+def test_burst_of_out_of_sequence_items_does_not_exhaust_retries() -> None:
+    """A peer streaming items after a loss gets re-requests without being cancelled."""
+    server = make_server()
+    items = waypoints(12)
+    server.handle(from_gcs(mavlink.MAVLink_mission_count_message(*VEHICLE, 12, 0)), 0.0)
+    server.handle(from_gcs(items[0].to_message(*VEHICLE)), 0.0)
+    for item in items[2:]:  # item 1 was lost
+        out = server.handle(from_gcs(item.to_message(*VEHICLE)), 0.0)
+        assert [(m.get_type(), m.seq) for m in out] == [("MISSION_REQUEST_INT", 1)]
+    assert server.busy
+    for item in items[1:]:
+        out = server.handle(from_gcs(item.to_message(*VEHICLE)), 0.1)
+    assert out[0].type == ACCEPTED
+    assert server.items == tuple(items)
+
+
+def test_out_of_sequence_items_alone_do_not_keep_an_upload_alive() -> None:
+    server = make_server(initial=waypoints(1))
+    items = waypoints(3)
+    server.handle(from_gcs(mavlink.MAVLink_mission_count_message(*VEHICLE, 3, 0)), 0.0)
+    now = 0.0
+    for _ in range(RETRIES + 1):
+        server.handle(from_gcs(items[2].to_message(*VEHICLE)), now)
+        now += TIMEOUT_S
+        server.poll(now)
+    assert not server.busy
+    assert server.items == tuple(waypoints(1))
+
+
+def test_upload_falls_back_to_legacy_request_when_int_is_unsupported() -> None:
+    server = make_server()
+    items = waypoints(2)
+    (req,) = server.handle(from_gcs(mavlink.MAVLink_mission_count_message(*VEHICLE, 2, 0)), 0.0)
+    assert req.get_type() == "MISSION_REQUEST_INT"
+    nack = mavlink.MAVLink_mission_ack_message(*VEHICLE, mavlink.MAV_MISSION_UNSUPPORTED, 0)
+    (req,) = server.handle(from_gcs(nack), 0.1)
+    assert (req.get_type(), req.seq) == ("MISSION_REQUEST", 0)
+    (req,) = server.handle(from_gcs(items[0].to_legacy_message(*VEHICLE)), 0.2)
+    assert (req.get_type(), req.seq) == ("MISSION_REQUEST", 1)
+    out = server.handle(from_gcs(items[1].to_legacy_message(*VEHICLE)), 0.3)
+    assert out[0].type == ACCEPTED and len(server.items) == 2
+
+
 def test_legacy_mission_item_is_accepted_during_upload() -> None:
     server = make_server()
     items = waypoints(2)
@@ -700,8 +743,18 @@ def test_every_outgoing_message_is_well_formed_mavlink2() -> None:
         assert decoded.get_type() == msg.get_type()
         assert (decoded.get_srcSystem(), decoded.get_srcComponent()) == sender
         assert decoded.to_dict() == as_float32(msg.to_dict())
-    server_out = {msg.get_srcSystem() for msg, _ in link.down.record}
-    assert server_out == {VEHICLE[0]}
+    # Every targeted server message is addressed to a real partner, never broadcast.
+    targets = {
+        (msg.target_system, msg.target_component)
+        for msg, _ in link.down.record
+        if "target_system" in msg.get_fieldnames()
+    }
+    assert targets == {GCS, OTHER_GCS}
+    assert all(
+        (msg.target_system, msg.target_component) == VEHICLE
+        for wire in link.up.values()
+        for msg, _ in wire.record
+    )
 
 
 # --------------------------------------------------------------------------- property

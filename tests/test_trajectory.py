@@ -131,9 +131,10 @@ def test_two_waypoints_give_a_straight_constant_speed_leg() -> None:
 
 
 def test_holds_start_before_zero_and_end_after_duration() -> None:
-    traj = WaypointTrajectory(SQUARE, SQUARE_SPEEDS)
+    traj = WaypointTrajectory(SQUARE[:-1], SQUARE_SPEEDS[:-1])
     assert traj.sample(-5.0) == TrajectoryPoint(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     assert traj.sample(traj.duration + 1.0) == TrajectoryPoint(0.0, 20.0, 0.0, 0.0, 0.0, 0.0)
+    assert traj.sample(traj.duration).xdot < 0.0  # still moving exactly at the end time
     assert traj.sample(0.0).xdot > 0.0  # at t = 0 itself the path is already moving
 
 
@@ -290,9 +291,10 @@ def test_geodesy_round_trip_within_2_km(lat0: float, lon0: float, n: float, e: f
 
 
 def test_geodesy_scales_match_wgs84() -> None:
-    # 1 deg of latitude at 45 deg is 111132.95 m; 1 deg of longitude at the equator 111319.49 m.
-    n, _ = geodetic_to_ned(45.5, 0.0, (44.5, 0.0))
-    assert n == pytest.approx(111_132.95, abs=0.5)  # R_M varies a little over the degree
+    # Degree of latitude: 111132.954 - 559.822 cos(2 lat) + 1.175 cos(4 lat) metres
+    # (111131.78 m at 45 deg); degree of longitude at the equator: 111319.49 m.
+    n, _ = geodetic_to_ned(45.001, 0.0, (45.0, 0.0))
+    assert n == pytest.approx(0.001 * (111_132.954 - 1.175), abs=1e-5)
     _, e = geodetic_to_ned(0.0, 0.001, (0.0, 0.0))
     assert e == pytest.approx(111.31949, abs=1e-4)
     r_m, r_n = radii_of_curvature(0.0)

@@ -9,11 +9,14 @@ Spec rules implemented (see the module tests):
 
 * Upload: MISSION_COUNT -> MISSION_REQUEST_INT 0..n-1 -> MISSION_ACK. Items must arrive in
   order; a repeat of the previous item is ignored, any other out-of-sequence item is dropped
-  and the expected one re-requested (not an error). Every request is re-sent after a
-  timeout; after `max_retries` re-sends the server gives up with
+  and the expected one re-requested at once (not an error). A request is re-sent after
+  `timeout_s` without progress; after `max_retries` re-sends the server gives up with
   MAV_MISSION_OPERATION_CANCELLED. The new mission replaces the old one only when complete
   and validated ("mission update must be robust"); on any error the old one is kept.
-  MISSION_COUNT of 0 clears. Legacy MISSION_ITEM replies are accepted like MISSION_ITEM_INT.
+  MISSION_COUNT of 0 clears. Legacy MISSION_ITEM replies are accepted like MISSION_ITEM_INT;
+  an uploader that NACKs MISSION_REQUEST_INT with MAV_MISSION_UNSUPPORTED is asked with
+  legacy MISSION_REQUEST instead (as PX4 does). If the final ACK is lost, the uploader's
+  repeat of its last item gets the same ACK again.
 * Download: MISSION_REQUEST_LIST -> MISSION_COUNT, then MISSION_REQUEST_INT ->
   MISSION_ITEM_INT (legacy MISSION_REQUEST -> legacy MISSION_ITEM, as PX4 and ArduPilot
   do; the current spec text prefers MISSION_ITEM_INT, see `legacy_reply_int`), ended by the
@@ -57,7 +60,10 @@ MISSION_RESULT_TIMEOUT = -1
 
 BROADCAST_ID = 0
 """target_system / target_component meaning "everyone" (MAVLink routing rules)."""
-NO_MISSION_TOTAL = 0xFFFF
+UINT16_MAX = 0xFFFF
+MAX_COUNT = UINT16_MAX
+"""Most items a MISSION_COUNT can announce."""
+NO_MISSION_TOTAL = UINT16_MAX
 """MISSION_CURRENT.total when no mission is stored (UINT16_MAX per common.xml)."""
 NO_MISSION_ID = 0
 """Opaque mission id meaning "no mission / not supported"."""
@@ -217,6 +223,11 @@ class _Upload:
     last_tx: float
     items: list[MissionItem] = field(default_factory=list)
     retries: int = 0
+    legacy: bool = False  # request with MISSION_REQUEST (the partner refused MISSION_REQUEST_INT)
+
+    def request(self) -> Message:
+        """The request for the next expected item."""
+        return _request(self.partner, len(self.items), MISSION_TYPE, legacy=self.legacy)
 
 
 @dataclass
@@ -313,7 +324,7 @@ class MissionServer:
     # ----------------------------------------------------------------- owner API
 
     def handle(self, msg: Message, now: float) -> list[Message]:
-        """Process one received message; others than mission ones, or for others, are ignored."""
+        """Process one received message; non-mission ones and ones for others are ignored."""
         handler = self._handlers.get(msg.get_type())
         if handler is None or not _addressed_to(msg, self.sysid, self.compid):
             return []
@@ -325,9 +336,14 @@ class MissionServer:
             if now - session.last_rx >= self._session_timeout_s:
                 del self._downloads[partner]
         up = self._upload
-        if up is not None and now - up.last_tx >= self._timeout_s:
-            return self._retry(up, now, "timeout")
-        return []
+        if up is None or now - up.last_tx < self._timeout_s:
+            return []
+        if up.retries >= self._max_retries:
+            self._fail_upload(_CANCELLED, f"upload timed out waiting for item {len(up.items)}")
+            return [_ack(up.partner, _CANCELLED, MISSION_TYPE)]
+        up.retries += 1
+        up.last_tx = now
+        return [up.request()]
 
     def set_current(self, seq: int) -> list[Message]:
         """Make `seq` the current item (e.g. DO_SET_MISSION_CURRENT); returns MISSION_CURRENT."""
@@ -394,15 +410,6 @@ class MissionServer:
         self._upload = None
         self._events.append(UploadFailed(result, message))
 
-    def _retry(self, up: _Upload, now: float, why: str) -> list[Message]:
-        """Re-request the expected item, or cancel the upload once retries are used up."""
-        if up.retries >= self._max_retries:
-            self._fail_upload(_CANCELLED, f"upload {why}: no item {len(up.items)} after retries")
-            return [_ack(up.partner, _CANCELLED, MISSION_TYPE)]
-        up.retries += 1
-        up.last_tx = now
-        return [_request(up.partner, len(up.items), MISSION_TYPE)]
-
     def _on_count(self, msg: Message, partner: Partner, now: float) -> list[Message]:
         mtype = _mission_type_of(msg)
         if mtype != MISSION_TYPE:
@@ -420,7 +427,7 @@ class MissionServer:
         if msg.count == 0:
             return self._clear(partner, mtype)
         self._upload = _Upload(partner=partner, count=msg.count, last_tx=now)
-        return [_request(partner, 0, mtype)]
+        return [self._upload.request()]
 
     def _on_item(self, msg: Message, partner: Partner, now: float) -> list[Message]:
         mtype = _mission_type_of(msg)
@@ -436,12 +443,15 @@ class MissionServer:
         if msg.seq == expected - 1:
             return []  # repeat of the previous item; its successor is already requested
         if msg.seq != expected:
-            return self._retry(up, now, "out of sequence")
+            # Out of sequence: drop it and re-request the expected item. This neither resets
+            # the timeout nor uses a retry, so a peer never sending the right item still
+            # gets cancelled, and one lost item in a burst does not exhaust the retries.
+            return [up.request()]
         up.items.append(MissionItem.from_message(msg))
         up.retries = 0
         if len(up.items) < up.count:
             up.last_tx = now
-            return [_request(partner, len(up.items), mtype)]
+            return [up.request()]
         return self._finish_upload(up)
 
     def _finish_upload(self, up: _Upload) -> list[Message]:
@@ -491,6 +501,12 @@ class MissionServer:
             return []
         up = self._upload
         if up is not None and up.partner == partner:
+            if msg.type == _UNSUPPORTED and not up.legacy:
+                # The partner does not know MISSION_REQUEST_INT: fall back to the legacy
+                # MISSION_REQUEST (as PX4 does).
+                up.legacy = True
+                up.last_tx = now
+                return [up.request()]
             if msg.type != ACCEPTED:  # the uploader cancelled or failed
                 self._fail_upload(msg.type, "upload cancelled by the partner")
             return []
@@ -614,6 +630,8 @@ class MissionClient:
 
     def start_upload(self, items: Sequence[MissionItem], now: float) -> list[Message]:
         """Begin uploading `items` (renumbered 0..n-1, given this client's mission_type)."""
+        if len(items) > MAX_COUNT:
+            raise ValueError(f"{len(items)} items; MISSION_COUNT carries at most {MAX_COUNT}")
         self._begin(_Op.UPLOAD)
         self._to_upload = tuple(
             replace(it, seq=i, mission_type=self._mission_type) for i, it in enumerate(items)
@@ -756,12 +774,10 @@ class MissionClient:
         expected = len(self._items)
         if msg.seq < expected:
             return []  # duplicate
-        if msg.seq != expected:  # out of sequence: drop it, re-request the expected item
-            if self._retries >= self._max_retries:
-                self._finish(MISSION_RESULT_TIMEOUT, "download kept receiving wrong items")
-                return []
-            self._retries += 1
-            return self._send(self._request_msg(expected), now)
+        if msg.seq != expected:
+            # Out of sequence: drop it and re-request the expected item (timer and retry
+            # budget untouched, as on the server side).
+            return [self._request_msg(expected)]
         self._progress()
         self._items.append(MissionItem.from_message(msg))
         if len(self._items) < self._count:

@@ -1,0 +1,165 @@
+"""Thin asyncio transports for MAVLink: `udpin:HOST:PORT`, `udpout:HOST:PORT`, `serial:DEV:BAUD`.
+
+No protocol logic lives here: bytes in (with the peer address), bytes out.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from usv_companion.cli_util import UsageError
+
+Address = tuple[str, int]
+DatagramHandler = Callable[[bytes, Address], None]
+
+
+@dataclass(frozen=True)
+class LinkUrl:
+    kind: str  # "udpin" | "udpout" | "serial"
+    host: str
+    port: int  # baud rate for serial
+
+    def __str__(self) -> str:
+        return f"{self.kind}:{self.host}:{self.port}"
+
+
+def parse_link_url(url: str) -> LinkUrl:
+    """Parse `udpin:HOST:PORT`, `udpout:HOST:PORT` or `serial:/dev/ttyX:BAUD`."""
+    kind, sep, rest = url.partition(":")
+    host, sep2, port_s = rest.rpartition(":")
+    if not sep or not sep2 or kind not in ("udpin", "udpout", "serial") or not host:
+        raise UsageError(
+            f"bad link {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT or serial:DEV:BAUD"
+        )
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise UsageError(f"bad link {url!r}: port/baud must be an integer") from None
+    if kind != "serial" and not 0 <= port <= 65535:
+        raise UsageError(f"bad link {url!r}: port out of range")
+    if kind == "serial" and port <= 0:
+        raise UsageError(f"bad link {url!r}: baud must be > 0")
+    return LinkUrl(kind, host, port)
+
+
+def parse_host_port(text: str, what: str) -> Address:
+    host, sep, port_s = text.rpartition(":")
+    if not sep or not host:
+        raise UsageError(f"bad {what} {text!r}: expected HOST:PORT")
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise UsageError(f"bad {what} {text!r}: port must be an integer") from None
+    if not 0 <= port <= 65535:
+        raise UsageError(f"bad {what} {text!r}: port out of range")
+    return host, port
+
+
+class _Datagrams(asyncio.DatagramProtocol):
+    def __init__(self, handler: DatagramHandler) -> None:
+        self.handler = handler
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        self.handler(data, (addr[0], addr[1]))
+
+    def error_received(self, exc: Exception) -> None:  # ICMP unreachable etc.: keep going
+        pass
+
+
+class Link:
+    """One MAVLink byte link. `send` goes to the fixed remote (udpout) or to every peer
+    heard from (udpin), like MAVProxy and ArduPilot do."""
+
+    def __init__(self, url: LinkUrl) -> None:
+        self.url = url
+        self.peers: list[Address] = []
+        self._transport: Any = None
+        self._serial: Any = None
+        self._handler: DatagramHandler | None = None
+        self.sent_bytes = 0
+
+    async def open(self, handler: DatagramHandler) -> None:
+        loop = asyncio.get_running_loop()
+        self._handler = handler
+
+        def on_data(data: bytes, addr: Address) -> None:
+            if self.url.kind == "udpin" and addr not in self.peers:
+                self.peers.append(addr)
+            handler(data, addr)
+
+        if self.url.kind == "udpin":
+            self._transport, _ = await loop.create_datagram_endpoint(
+                lambda: _Datagrams(on_data), local_addr=(self.url.host, self.url.port)
+            )
+        elif self.url.kind == "udpout":
+            remote = (self.url.host, self.url.port)
+            self.peers = [remote]
+            self._transport, _ = await loop.create_datagram_endpoint(
+                lambda: _Datagrams(on_data), remote_addr=remote
+            )
+        else:
+            await self._open_serial(loop, handler)
+
+    async def _open_serial(self, loop: asyncio.AbstractEventLoop, handler: DatagramHandler) -> None:
+        try:
+            import serial  # type: ignore[import-untyped]
+        except ImportError:
+            hint = "serial links need pyserial: pip install 'usv-companion[serial]'"
+            raise UsageError(hint) from None
+        try:
+            self._serial = serial.Serial(self.url.host, self.url.port, timeout=0)
+        except (OSError, ValueError) as exc:
+            raise UsageError(f"cannot open {self.url.host}: {exc}") from None
+        addr = (self.url.host, self.url.port)
+
+        def readable() -> None:
+            try:
+                data = self._serial.read(4096)
+            except OSError:
+                return
+            if data:
+                handler(bytes(data), addr)
+
+        loop.add_reader(self._serial.fileno(), readable)
+
+    @property
+    def local_address(self) -> Address | None:
+        if self._transport is None:
+            return None
+        a = self._transport.get_extra_info("sockname")
+        return (a[0], a[1])
+
+    def send(self, data: bytes) -> None:
+        self.sent_bytes += len(data)
+        if self._serial is not None:
+            try:
+                self._serial.write(data)
+            except OSError:
+                pass
+            return
+        if self._transport is None:
+            return
+        if self.url.kind == "udpout":
+            self._transport.sendto(data)
+        else:
+            for peer in self.peers:
+                self._transport.sendto(data, peer)
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+        if self._serial is not None:
+            try:
+                asyncio.get_running_loop().remove_reader(self._serial.fileno())
+            except (RuntimeError, ValueError):
+                pass
+            self._serial.close()
+            self._serial = None
