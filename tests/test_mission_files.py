@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion.mavlink.mission_files import (
+    UNSET_XY,
     MissionFileError,
     PlanFile,
     format_plan,
@@ -124,6 +125,14 @@ def test_plan_nan_params_are_json_null() -> None:
     assert math.isnan(parse_plan(text).items[0].param4)
 
 
+def test_null_coordinates_read_as_unset_marker() -> None:
+    item = MissionItem(seq=0, frame=mavlink.MAV_FRAME_MISSION, command=SPEED, x=UNSET_XY)
+    text = format_plan([item])
+    assert json.loads(text)["mission"]["items"][0]["params"][4] is None
+    assert parse_plan(text).items == [item]
+    assert parse_wpl("QGC WPL 110\n0\t0\t2\t178\t0\t0\t0\t0\tnan\t0\t0\t1\n")[0].x == UNSET_XY
+
+
 def test_wpl_formats_coordinates_exactly() -> None:
     items = [global_wp(0, 47.3977419, -8.5455938), local_wp(1, -12.3456, 0.0001)]
     lines = format_wpl(items).splitlines()
@@ -159,6 +168,7 @@ def test_plan_items_with_home_is_ardupilot_layout() -> None:
 # --------------------------------------------------------------------------- malformed files
 
 GOOD_LINE = "1\t0\t1\t16\t0\t0\t0\t0\t1.0\t2.0\t0\t1"
+LINE_0, LINE_2 = "0" + GOOD_LINE[1:], "2" + GOOD_LINE[1:]
 
 
 @pytest.mark.parametrize(
@@ -169,11 +179,10 @@ GOOD_LINE = "1\t0\t1\t16\t0\t0\t0\t0\t1.0\t2.0\t0\t1"
         ("QGC WPL 110\n0\t0\t1\t16\t0\t0\n", 2, "expected 12 tab-separated fields, got 6"),
         ("QGC WPL 110\n0\t0\tone\t16\t0\t0\t0\t0\t1\t2\t0\t1\n", 2, "frame must be an integer"),
         ("QGC WPL 110\n0\t0\t1\t16\tx\t0\t0\t0\t1\t2\t0\t1\n", 2, "param1 must be a number"),
-        ("QGC WPL 110\n0\t0\t0\t16\t0\t0\t0\t0\tnan\t2\t0\t1\n", 2, "x .latitude.: .*not finite"),
+        ("QGC WPL 110\n0\t0\t0\t16\t0\t0\t0\t0\tinf\t2\t0\t1\n", 2, "x .latitude.: .*not finite"),
         ("QGC WPL 110\n0\t0\t0\t16\t0\t0\t0\t0\t1\t999\t0\t1\n", 2, "y .longitude.: .*int32"),
         ("QGC WPL 110\n" + GOOD_LINE + "\n", 2, "index 1 out of sequence .expected 0."),
-        ("QGC WPL 110\n0\t0\t1\t16\t0\t0\t0\t0\t1\t2\t0\t1\n\n\n2\t0\t1\t16\t0\t0\t0\t0\t1\t2\t0\t1\n",
-         5, "index 2 out of sequence"),
+        (f"QGC WPL 110\n{LINE_0}\n\n\n{LINE_2}\n", 5, "index 2 out of sequence"),
     ],
 )
 def test_malformed_wpl_reports_line(text: str, line: int, match: str) -> None:
@@ -220,7 +229,7 @@ def test_complex_item_is_a_clear_error_with_its_line() -> None:
         ({"command": 16.5}, "command must be an integer"),
         ({"autoContinue": 1}, "autoContinue must be true/false"),
         ({"type": "Weird"}, "unknown item type"),
-        ({"params": [0, 0, 0, 0, None, 8.0, 0]}, r"params\[4:6\].*not finite"),
+        ({"params": [0, 0, 0, 0, 47.0, 1e300, 0]}, r"params\[4:6\].*int32"),
     ],
 )
 def test_malformed_plan_items(change: dict, match: str) -> None:

@@ -1,17 +1,144 @@
-"""`usv-companion`: the onboard service (and `--sitl`, `upload`)."""
+"""`usv-companion`: the onboard service, `--sitl` (simulator + service), and `upload`."""
 
 from __future__ import annotations
 
+import argparse
+import asyncio
+import contextlib
+import dataclasses
+import logging
+import math
+import signal
 import sys
+from pathlib import Path
 
-from usv_companion.cli_util import run_main
+from usv_companion.cli_util import OneLineParser, UsageError, choice, run_main
+from usv_companion.config.companion import CompanionConfig, load_companion
+from usv_companion.config.control import CONTROLLER_NAMES
+from usv_companion.mavlink.link import parse_link_url
 
 PROG = "usv-companion"
+OUTPUTS = ("rc_override", "servo", "actuator")
+
+
+def build_parser() -> OneLineParser:
+    p = OneLineParser(prog=PROG, description=__doc__)
+    p.add_argument("--config", type=Path, help="companion YAML (default: config/companion.yaml)")
+    p.add_argument("--link", help="override the autopilot link (udpin:/udpout:/serial:)")
+    p.add_argument("--output", help="override the output backend: " + ", ".join(OUTPUTS))
+    p.add_argument("--controller", help="override the controller: aitsmc or asmc")
+    p.add_argument(
+        "--sitl", action="store_true", help="start the bundled simulator and fly the demo"
+    )
+    p.add_argument(
+        "--lockstep", action="store_true", help="with --sitl: lockstep, as fast as possible"
+    )
+    p.add_argument("--speedup", type=float, help="with --sitl: run the simulator X times faster")
+    p.add_argument("--seed", type=int, default=0, help="with --sitl: disturbance seed")
+    p.add_argument("--disturbances", default="paper-5.2", help="with --sitl: preset")
+    p.add_argument("--mission", type=Path, help="with --sitl: mission file instead of the demo")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--json", action="store_true", help="with --sitl: print the summary as JSON")
+    p.add_argument("-v", "--verbose", action="store_true", help="log debug output")
+    sub = p.add_subparsers(dest="command", parser_class=OneLineParser)
+    up = sub.add_parser("upload", help="upload a QGC WPL 110 or .plan mission")
+    up.add_argument("file", type=Path)
+    up.add_argument("--connect", required=True, help="link URL, e.g. udpout:127.0.0.1:14540")
+    up.add_argument("--target", default="vehicle", help="vehicle or companion")
+    up.add_argument("--sysid", type=int, default=1, help="the vehicle's system id")
+    up.add_argument("--timeout", type=float, default=30.0)
+    return p
+
+
+def _apply_overrides(cfg: CompanionConfig, args: argparse.Namespace) -> CompanionConfig:
+    s = cfg.settings
+    if args.link:
+        parse_link_url(args.link)
+        s = dataclasses.replace(s, link=args.link)
+    if args.output:
+        s = dataclasses.replace(s, output=choice(args.output, OUTPUTS, "output"))
+    control = cfg.control
+    if args.controller:
+        control = control.with_controller(choice(args.controller, CONTROLLER_NAMES, "controller"))
+    return dataclasses.replace(cfg, settings=s, control=control)
+
+
+def cmd_service(cfg: CompanionConfig, args: argparse.Namespace) -> int:
+    from usv_companion.service.runner import CompanionService
+
+    async def go() -> int:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, stop.set)
+
+        def status(core: object) -> None:
+            if not args.quiet:
+                from usv_companion.service.sitl import _status_line
+
+                print(_status_line(core), flush=True)  # type: ignore[arg-type]
+
+        return await CompanionService(cfg, on_status=status).run(stop)
+
+    return asyncio.run(go())
+
+
+def cmd_upload(args: argparse.Namespace) -> int:
+    from usv_companion.service.operator import Operator, read_mission_file
+
+    target_name = choice(args.target, ("vehicle", "companion"), "target")
+    url = parse_link_url(args.connect)
+    items = read_mission_file(args.file)
+    target = (args.sysid, 1 if target_name == "vehicle" else 191)
+
+    async def go() -> int:
+        op = Operator(url)
+        await op.open()
+        try:
+            await op.wait_heartbeat(target, min(args.timeout, 10.0))
+            result, text = await op.upload(items, target, args.timeout)
+        except TimeoutError as exc:
+            sys.stderr.write(f"{PROG}: error: {exc}\n")
+            return 1
+        finally:
+            op.close()
+        if result == 0:
+            print(f"uploaded {len(items)} items to {target_name} {target[0]}/{target[1]}")
+            return 0
+        sys.stderr.write(f"{PROG}: error: upload rejected: {text} (result {result})\n")
+        return 1
+
+    return asyncio.run(go())
 
 
 def main(argv: list[str] | None = None) -> int:
     def body() -> int:
-        sys.stderr.write(f"{PROG}: the service is not implemented yet\n")
-        return 1
+        args = build_parser().parse_args(argv)
+        logging.basicConfig(
+            level=logging.DEBUG if args.verbose else logging.WARNING,
+            format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        )
+        if args.command == "upload":
+            return cmd_upload(args)
+        cfg = _apply_overrides(load_companion(args.config), args)
+        if args.sitl:
+            from usv_companion.service.sitl import SitlOptions, run_sitl
+
+            if args.speedup is not None and not (math.isfinite(args.speedup) and args.speedup > 0):
+                raise UsageError(f"--speedup must be > 0, got {args.speedup}")
+            opt = SitlOptions(
+                lockstep=args.lockstep, speedup=args.speedup, seed=args.seed,
+                disturbances=args.disturbances, mission=args.mission, quiet=args.quiet,
+                json=args.json,
+            )
+            return run_sitl(cfg, opt)
+        if args.lockstep or args.speedup:
+            raise UsageError("--lockstep and --speedup need --sitl")
+        return cmd_service(cfg, args)
 
     return run_main(PROG, body)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -15,10 +15,11 @@ ArduPilot (and Mission Planner) store the home position on line 0. This module k
 ``config/missions/paper-5.2.waypoints``) must then be flown with ``skip_home=False``.
 
 ``.plan``: ``mission.items`` of ``SimpleItem`` type (command, frame, params[7] with JSON
-null for NaN, autoContinue, optional doJumpId); ``ComplexItem`` entries (surveys,
-corridor scans, ...) are refused with a clear error. ``mission.plannedHomePosition``
-[lat, lon, alt] is returned separately (it is not a mission item in a ``.plan``);
-``PlanFile.items_with_home()`` prepends it as ArduPilot's item 0.
+null for NaN, autoContinue, optional doJumpId; a null x/y reads as ``UNSET_XY``);
+``ComplexItem`` entries (surveys, corridor scans, ...) are refused with a clear error.
+``mission.plannedHomePosition`` [lat, lon, alt] is returned separately (it is not a
+mission item in a ``.plan``); ``PlanFile.items_with_home()`` prepends it as ArduPilot's
+item 0.
 
 Parse errors raise ``MissionFileError`` (a ``ValueError``) carrying the 1-based line number
 (for ``.plan`` structure errors: the line where the offending item starts, when found).
@@ -50,6 +51,8 @@ GLOBAL_XY_DIGITS = 7
 LOCAL_XY_SCALE = 10**4  # metres * 1e4
 LOCAL_XY_DIGITS = 4
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+UNSET_XY = INT32_MAX
+"""MISSION_ITEM_INT x/y "unset" marker; a NaN (or .plan null) coordinate reads as this."""
 PLAN_PARAMS = 7
 
 PLAN_FILE_TYPE = "Plan"
@@ -88,7 +91,13 @@ def _xy_scale(frame: int) -> tuple[int, int]:
 
 
 def _to_scaled_int(value: float, frame: int) -> int:
-    """A file coordinate (degrees / metres / plain) to MissionItem's integer units."""
+    """A file coordinate (degrees / metres / plain) to MissionItem's integer units.
+
+    NaN (JSON null in a ``.plan``) becomes ``INT32_MAX``, MAVLink's "unset" marker for the
+    integer x/y of MISSION_ITEM_INT; infinities are errors.
+    """
+    if math.isnan(value):
+        return UNSET_XY
     if not math.isfinite(value):
         raise ValueError(f"coordinate {value} is not finite")
     scaled = int(round(value * _xy_scale(frame)[0]))
@@ -365,7 +374,9 @@ def format_plan(
     """
     plan_items = []
     for i, it in enumerate(items):
-        coords = (_from_scaled_int(it.x, it.frame), _from_scaled_int(it.y, it.frame))
+        coords = tuple(
+            math.nan if v == UNSET_XY else _from_scaled_int(v, it.frame) for v in (it.x, it.y)
+        )
         params = (it.param1, it.param2, it.param3, it.param4, *coords, it.z)
         plan_items.append(
             {

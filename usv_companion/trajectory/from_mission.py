@@ -11,9 +11,9 @@ Supported items (anything else is rejected with the MAV_MISSION_RESULT a GCS exp
 * ``MAV_CMD_DO_CHANGE_SPEED`` (178): param1 speed type (0 airspeed / 1 groundspeed both
   mean the boat's speed; 2 climb / 3 descent are accepted and ignored), param2 speed m/s.
   Per common.xml, -1 means "no change" and -2 "back to the default" (`default_speed`).
-  0 is also treated as "no change", as ArduPilot does for non-positive speeds (a zero-speed
-  leg would never end). Any other negative or non-finite speed, or one above `max_speed`,
-  is rejected (MAV_MISSION_INVALID_PARAM2).
+  0 is also treated as "no change", as ArduPilot Copter's do_change_speed ignores targets
+  <= 0 (and a zero-speed leg would never end). Any other negative or non-finite speed, or
+  one above `max_speed`, is rejected (MAV_MISSION_INVALID_PARAM2).
 
 Speed semantics: the speed in effect when a NAV_WAYPOINT item is met (``default_speed``
 until the first DO_CHANGE_SPEED, then the latest one before it) is the speed of the leg
@@ -120,9 +120,12 @@ class MissionTrajectory:
     lead_in: bool
     _order: tuple[tuple[float, int], ...] = field(init=False, repr=False, compare=False)
 
+    _times: tuple[float, ...] = field(init=False, repr=False, compare=False)
+
     def __post_init__(self) -> None:
         order = tuple(sorted((t, seq) for seq, t in self.seq_times.items()))
         object.__setattr__(self, "_order", order)
+        object.__setattr__(self, "_times", tuple(t for t, _ in order))
 
     @property
     def duration(self) -> float:
@@ -134,15 +137,13 @@ class MissionTrajectory:
     def reached_between(self, t_prev: float, t_now: float) -> list[int]:
         """Seqs reached in the half-open interval (t_prev, t_now], in order (for
         MISSION_ITEM_REACHED); pass t_prev < 0 on the first tick to include t = 0."""
-        times = [t for t, _ in self._order]
-        lo, hi = bisect_right(times, t_prev), bisect_right(times, t_now)
+        lo, hi = bisect_right(self._times, t_prev), bisect_right(self._times, t_now)
         return [seq for _, seq in self._order[lo:hi]]
 
     def current_seq(self, t: float) -> int:
         """The NAV_WAYPOINT seq being headed for at time t (MISSION_CURRENT): the first one
         not yet reached, or the last one once the path has ended."""
-        times = [tt for tt, _ in self._order]
-        i = bisect_right(times, t)
+        i = bisect_right(self._times, t)
         return self._order[min(i, len(self._order) - 1)][1]
 
 

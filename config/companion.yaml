@@ -1,0 +1,30 @@
+# usv-companion service settings (issue 4). Paths are relative to this file.
+# On the boat: /etc/usv-companion/companion.yaml, with the other files beside it.
+companion:
+  link: udpout:127.0.0.1:14540   # autopilot link: udpin:HOST:PORT, udpout:HOST:PORT, serial:DEV:BAUD
+  sysid: 1                       # the vehicle's system id (the companion shares it)
+  compid: 191                    # MAV_COMP_ID_ONBOARD_COMPUTER
+  autopilot_compid: 1            # the autopilot's component id
+  engage_mode: GUIDED            # Rover mode in which the controller drives: MANUAL, HOLD, AUTO, GUIDED
+  output: rc_override            # rc_override | servo | actuator (SPEC 9)
+  state_source: auto             # odometry | local_position (LOCAL_POSITION_NED + ATTITUDE) | auto
+  timing: realtime               # realtime: 100 Hz monotonic tick; odometry: one tick per sample
+  control_rate_hz: 100.0         # control tick rate in realtime timing
+  odometry_timeout_s: 0.2        # older state -> neutral thrust + STATUSTEXT
+  heartbeat_timeout_s: 3.0       # no autopilot HEARTBEAT for this long -> neutral thrust
+  max_tick_dt_s: 0.05            # longest dt a single controller tick will integrate
+  stream_rate_hz: 100.0          # rate asked for ODOMETRY (or LOCAL_POSITION_NED/ATTITUDE)
+  stream_request_period_s: 2.0   # repeat SET_MESSAGE_INTERVAL until the state streams
+  status_period_s: 1.0           # STATUSTEXT/summary cadence for the console status line
+  mission:
+    default_speed: 0.5           # m/s for legs before any DO_CHANGE_SPEED
+    max_speed: 1.0               # DO_CHANGE_SPEED above this is rejected [m/s]
+    far_threshold_m: 5.0         # farther than this from the first waypoint: start at the boat
+    skip_home: false             # drop item 0 (ArduPilot's home) when building the path
+    mirror_vehicle: true         # download the autopilot's mission and track it
+    protocol_timeout_s: 1.5      # mission protocol retry timeout
+    protocol_retries: 5
+  files:
+    vehicle: vehicle.yaml        # nominal model for the controller
+    control: control.yaml        # controller gains, guidance, reference filter
+    thrusters: thrusters.yaml    # PWM table and channels

@@ -1,0 +1,125 @@
+"""The companion service's settings (`config/companion.yaml`), with the files it names."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from usv_companion.config.control import ControlConfig, control_from_mapping
+from usv_companion.config.loader import (
+    ConfigError,
+    config_dir,
+    load_section,
+    load_yaml,
+    require_positive,
+)
+from usv_companion.config.thrusters import ThrusterConfig, thrusters_from_mapping
+from usv_companion.config.vehicle import VehicleParams, load_vehicle
+
+ROVER_MODES = {"MANUAL": 0, "HOLD": 4, "AUTO": 10, "GUIDED": 15}
+OutputKind = Literal["rc_override", "servo", "actuator"]
+StateSource = Literal["odometry", "local_position", "auto"]
+Timing = Literal["realtime", "odometry"]
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    default_speed: float
+    max_speed: float
+    far_threshold_m: float
+    skip_home: bool
+    mirror_vehicle: bool
+    protocol_timeout_s: float
+    protocol_retries: int
+
+    def validate(self) -> None:
+        for k in ("default_speed", "max_speed", "protocol_timeout_s"):
+            require_positive(k, getattr(self, k))
+        if self.default_speed > self.max_speed:
+            raise ConfigError("default_speed", "must not exceed max_speed")
+        if self.far_threshold_m < 0:
+            raise ConfigError("far_threshold_m", "must be >= 0")
+        if self.protocol_retries < 0:
+            raise ConfigError("protocol_retries", "must be >= 0")
+
+
+@dataclass(frozen=True)
+class CompanionFiles:
+    vehicle: str
+    control: str
+    thrusters: str
+
+
+@dataclass(frozen=True)
+class CompanionSettings:
+    link: str
+    sysid: int
+    compid: int
+    autopilot_compid: int
+    engage_mode: str
+    output: OutputKind
+    state_source: StateSource
+    timing: Timing
+    control_rate_hz: float
+    odometry_timeout_s: float
+    heartbeat_timeout_s: float
+    max_tick_dt_s: float
+    stream_rate_hz: float
+    stream_request_period_s: float
+    status_period_s: float
+    mission: MissionSettings
+    files: CompanionFiles
+
+    def validate(self) -> None:
+        from usv_companion.cli_util import UsageError
+        from usv_companion.mavlink.link import parse_link_url
+
+        try:
+            parse_link_url(self.link)
+        except UsageError as exc:
+            raise ConfigError("link", str(exc)) from None
+        for k in ("sysid", "compid", "autopilot_compid"):
+            if not 1 <= getattr(self, k) <= 255:
+                raise ConfigError(k, f"must be 1..255, got {getattr(self, k)}")
+        if self.engage_mode not in ROVER_MODES:
+            raise ConfigError("engage_mode", f"must be one of {', '.join(ROVER_MODES)}")
+        for k in ("control_rate_hz", "odometry_timeout_s", "heartbeat_timeout_s",
+                  "max_tick_dt_s", "stream_rate_hz", "stream_request_period_s",
+                  "status_period_s"):
+            require_positive(k, getattr(self, k))
+
+    @property
+    def engage_custom_mode(self) -> int:
+        return ROVER_MODES[self.engage_mode]
+
+
+@dataclass(frozen=True)
+class CompanionConfig:
+    """Everything the service needs, validated once at start-up."""
+
+    settings: CompanionSettings
+    vehicle: VehicleParams
+    control: ControlConfig
+    thrusters: ThrusterConfig
+    source: str
+
+
+def load_companion(path: str | Path | None = None) -> CompanionConfig:
+    p = Path(path) if path is not None else config_dir() / "companion.yaml"
+    settings = load_section(CompanionSettings, load_yaml(p), "companion", str(p))
+    base = p.parent
+
+    def resolve(name: str) -> Path:
+        q = Path(name)
+        return q if q.is_absolute() else base / q
+
+    control_path = resolve(settings.files.control)
+    thr_path = resolve(settings.files.thrusters)
+    return CompanionConfig(
+        settings=settings,
+        vehicle=load_vehicle(resolve(settings.files.vehicle)),
+        control=control_from_mapping(load_yaml(control_path), str(control_path)),
+        thrusters=thrusters_from_mapping(load_yaml(thr_path), str(thr_path)),
+        source=str(p),
+    )

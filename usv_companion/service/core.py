@@ -1,0 +1,499 @@
+"""The companion service, sans-I/O: MAVLink messages and time in, messages out (issue 4).
+
+`CompanionCore.handle(msg, now)` digests one message from the link and returns replies;
+`tick(now)` runs one control tick (realtime timing: at `control_rate_hz`; odometry
+timing: after each new state sample); `periodic(now)` does the housekeeping (heartbeat,
+stream requests, failsafes, mission protocol timeouts). `now` is the monotonic clock in
+seconds. The math is the core library's (`usv_companion.pipeline`), unchanged.
+
+Engagement (issue 4 scope 5): the controller drives only while the autopilot is armed,
+in the engage mode, a mission is loaded and fresh state arrives. Stale state or a lost
+heartbeat is a failsafe: neutral thrust and a warning, resuming when fresh data returns
+(the trajectory clock keeps running; the controller restarts with s = 0). Any other
+reason ends the session: the outputs are released, and the next engagement starts the
+mission's path from the beginning (from where the boat is, if it is far away).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from usv_companion.config.companion import ROVER_MODES, CompanionConfig
+from usv_companion.core.xp import FLOAT
+from usv_companion.mavlink.mission_items import MissionItem
+from usv_companion.mavlink.mission_protocol import (
+    MissionAccepted,
+    MissionCleared,
+    MissionClient,
+    MissionRejection,
+    MissionServer,
+)
+from usv_companion.metrics import MetricsAccumulator
+from usv_companion.pipeline import ControlPipeline, TickOutput
+from usv_companion.service.outputs import make_backend
+from usv_companion.service.state_input import StateInput, StateSample
+from usv_companion.trajectory.from_mission import (
+    MissionRejected,
+    MissionTrajectory,
+    mission_to_trajectory,
+)
+
+Message = mavlink.MAVLink_message
+HEARTBEAT_PERIOD_S = 1.0
+STATUSTEXT_MAX = 50
+US_PER_S = 1e6
+DEGE7 = 1e7
+MAX_LAT, MAX_LON = 90.0, 180.0
+STATE_MESSAGES = {
+    "odometry": (mavlink.MAVLINK_MSG_ID_ODOMETRY,),
+    "local_position": (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE),
+}
+
+
+def statustext(severity: int, text: str) -> Message:
+    return mavlink.MAVLink_statustext_message(severity, text[:STATUSTEXT_MAX].encode())
+
+
+@dataclass
+class Status:
+    """What the console status line and the summary show."""
+
+    engaged: bool
+    reason: str  # why not engaged (or "tracking")
+    t: float  # trajectory time [s]
+    position_error: float
+    u: float
+    u_d: float
+    psi: float
+    psi_d: float
+    T_port: float
+    T_stbd: float
+    K1_u: float
+    K1_psi: float
+
+
+class CompanionCore:
+    """All of the service's logic; the asyncio shell only moves bytes and calls it."""
+
+    def __init__(self, cfg: CompanionConfig, now: float) -> None:
+        s = cfg.settings
+        self.cfg = cfg
+        self.s = s
+        self.autopilot = (s.sysid, s.autopilot_compid)
+        self.state_in = StateInput(s.state_source)
+        self.pipeline = ControlPipeline(cfg.control, cfg.vehicle, FLOAT)
+        self.backend = make_backend(s.output, cfg.thrusters, s.sysid, s.autopilot_compid)
+        m = s.mission
+        self.server = MissionServer(
+            s.sysid, s.compid, validate=self._validate, timeout_s=m.protocol_timeout_s,
+            max_retries=m.protocol_retries,
+        )
+        self.mirror: MissionClient | None = None
+        self.mirror_wanted = m.mirror_vehicle
+        self.vehicle_mission_total: int | None = None
+        # Autopilot status
+        self.armed = False
+        self.custom_mode: int | None = None
+        self.last_heartbeat: float | None = None
+        self.origin: tuple[float, float] | None = None
+        # State
+        self.sample: StateSample | None = None
+        self.sample_wall: float | None = None
+        self._new_sample = False
+        self.last_stream_request = -math.inf
+        self.last_heartbeat_sent = -math.inf
+        # Mission and session
+        self.mission: tuple[MissionItem, ...] = ()
+        self.mission_source = ""
+        self.trajectory: MissionTrajectory | None = None
+        self.session = False  # an engagement is under way (maybe in failsafe)
+        self.engaged = False  # the controller is driving right now
+        self.t0 = 0.0
+        self.t_traj = 0.0
+        self.last_tick_t: float | None = None
+        self.completed = False
+        self.completed_count = 0
+        self.failsafe: str | None = None
+        self.reason = "starting"
+        self.metrics: MetricsAccumulator | None = None
+        self.last_out: TickOutput | None = None
+        self.last_position_error = math.nan
+        self.commanding = False  # we have sent thrust that may need releasing
+        self.tick_errors = 0
+        self._reached_upto = -1.0
+        self.events: list[str] = []  # human-readable log of engage/disengage/mission events
+
+    # ------------------------------------------------------------------ helpers
+    def _note(self, severity: int, text: str) -> list[Message]:
+        self.events.append(text)
+        return [statustext(severity, text)]
+
+    def _validate(self, items: list[MissionItem]) -> MissionRejection | None:
+        start = None if self.sample is None else (self.sample.state.x, self.sample.state.y)
+        try:
+            self._build(items, start)
+        except MissionRejected as exc:
+            return MissionRejection(exc.result, exc.message, exc.seq)
+        return None
+
+    def _build(self, items: Any, start: tuple[float, float] | None) -> MissionTrajectory:
+        m = self.s.mission
+        return mission_to_trajectory(
+            list(items), self.origin, start, m.default_speed, m.far_threshold_m,
+            skip_home=m.skip_home, max_speed=m.max_speed,
+        )
+
+    def _install_mission(self, items: tuple[MissionItem, ...], source: str) -> list[Message]:
+        out: list[Message] = []
+        if self.session:
+            out += self._end_session("new mission")
+        self.mission = items
+        self.mission_source = source
+        self.completed = False
+        n = sum(1 for i in items if i.command == mavlink.MAV_CMD_NAV_WAYPOINT)
+        out += self._note(mavlink.MAV_SEVERITY_INFO, f"mission from {source}: {n} waypoints")
+        return out
+
+    def _from_autopilot(self, msg: Message) -> bool:
+        return (msg.get_srcSystem(), msg.get_srcComponent()) == self.autopilot
+
+    def _addressed_to_us(self, msg: Message) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.s.sysid) and tc in (0, self.s.compid)
+
+    # ------------------------------------------------------------------ input
+    def handle(self, msg: Message, now: float) -> list[Message]:
+        kind = msg.get_type()
+        out: list[Message] = []
+        if self._from_autopilot(msg):
+            if kind == "HEARTBEAT":
+                return self._on_heartbeat(msg, now)
+            if kind in ("ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE"):
+                sample = self.state_in.handle(msg)
+                if sample is not None:
+                    self.sample, self.sample_wall, self._new_sample = sample, now, True
+                return out
+            if kind == "GPS_GLOBAL_ORIGIN":
+                lat, lon = msg.latitude / DEGE7, msg.longitude / DEGE7
+                if math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= MAX_LAT:
+                    if abs(lon) <= MAX_LON:
+                        self.origin = (lat, lon)
+                return out
+            if kind == "MISSION_CURRENT":
+                total = int(getattr(msg, "total", 0))
+                if self.mirror_wanted and self.vehicle_mission_total not in (None, total):
+                    out += self._start_mirror(now)
+                return out
+            mission_reply = kind.startswith("MISSION_") and self._addressed_to_us(msg)
+            if mission_reply and self.mirror is not None:
+                out += self.mirror.handle(msg, now)
+                out += self._check_mirror()
+                return out
+            return out
+        if not self._addressed_to_us(msg):
+            return out
+        if kind.startswith("MISSION_"):
+            out += self.server.handle(msg, now)
+            out += self._server_events()
+            return out
+        if kind == "COMMAND_LONG" and msg.target_component == self.s.compid:
+            return out + self._on_command(msg, now)
+        return out
+
+    def _on_heartbeat(self, msg: Message, now: float) -> list[Message]:
+        out: list[Message] = []
+        first = self.last_heartbeat is None
+        self.last_heartbeat = now
+        prev_mode = self.custom_mode
+        self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.custom_mode = int(msg.custom_mode)
+        if first:
+            out += self._note(mavlink.MAV_SEVERITY_INFO, "autopilot found")
+            if self.mirror_wanted:
+                out += self._start_mirror(now)
+        elif prev_mode != self.custom_mode and self.custom_mode == ROVER_MODES["AUTO"]:
+            if self.mirror_wanted:
+                out += self._start_mirror(now)
+        return out
+
+    def _on_command(self, msg: Message, now: float) -> list[Message]:
+        cmd = msg.command
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        out: list[Message] = []
+        if cmd == mavlink.MAV_CMD_MISSION_START:
+            result = mavlink.MAV_RESULT_ACCEPTED
+            out += self._start_mirror(now) if self.mirror_wanted else []
+        else:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        out.append(mavlink.MAVLink_command_ack_message(cmd, result, 0, 0, src[0], src[1]))
+        return out
+
+    # ------------------------------------------------------------------ missions
+    def _start_mirror(self, now: float) -> list[Message]:
+        if self.mirror is not None and self.mirror.busy:
+            return []
+        m = self.s.mission
+        self.mirror = MissionClient(
+            self.s.sysid, self.s.compid, *self.autopilot, timeout_s=m.protocol_timeout_s,
+            max_retries=m.protocol_retries,
+        )
+        return self.mirror.start_download(now)
+
+    def _check_mirror(self) -> list[Message]:
+        c = self.mirror
+        if c is None or not c.done:
+            return []
+        self.mirror = None
+        if c.result != mavlink.MAV_MISSION_ACCEPTED:
+            return self._note(mavlink.MAV_SEVERITY_WARNING, f"mission download failed: {c.error}")
+        items = tuple(c.items)
+        self.vehicle_mission_total = len(items)
+        if items == self.mission and self.mission_source == "autopilot":
+            return []
+        if not items:
+            return []  # an empty autopilot mission does not replace a companion mission
+        rej = self._validate(list(items))
+        if rej is not None:
+            text = f"autopilot mission rejected: {rej.message}"
+            return self._note(mavlink.MAV_SEVERITY_WARNING, text)
+        return self._install_mission(items, "autopilot")
+
+    def _server_events(self) -> list[Message]:
+        out: list[Message] = []
+        for ev in self.server.pop_events():
+            if isinstance(ev, MissionAccepted):
+                out += self._install_mission(tuple(ev.items), "companion")
+            elif isinstance(ev, MissionCleared) and self.mission_source == "companion":
+                if self.session:
+                    out += self._end_session("mission cleared")
+                self.mission, self.mission_source = (), ""
+        return out
+
+    # ------------------------------------------------------------------ control
+    def take_new_sample(self) -> bool:
+        """True once per new accepted state sample (odometry timing ticks on it)."""
+        new, self._new_sample = self._new_sample, False
+        return new
+
+    def _blocker(self, now: float) -> str | None:
+        """Why the controller must not drive now; None if it may."""
+        if self.last_heartbeat is None:
+            return "no autopilot"
+        if now - self.last_heartbeat > self.s.heartbeat_timeout_s:
+            return "heartbeat lost"
+        if not self.armed:
+            return "disarmed"
+        if self.custom_mode != self.s.engage_custom_mode:
+            return "not in " + self.s.engage_mode
+        if not self.mission:
+            return "no mission"
+        if self.completed:
+            return "mission complete"
+        if self.sample is None or self.sample_wall is None:
+            return "no state"
+        if now - self.sample_wall > self.s.odometry_timeout_s:
+            return "state stale"
+        return None
+
+    def _end_session(self, why: str) -> list[Message]:
+        out: list[Message] = []
+        if self.commanding:
+            out += self.backend.release()
+            self.commanding = False
+        if self.session:
+            out += self._note(mavlink.MAV_SEVERITY_NOTICE, f"disengaged: {why}")
+        self.session = self.engaged = False
+        self.failsafe = None
+        self.trajectory = None
+        return out
+
+    def _enter_failsafe(self, why: str) -> list[Message]:
+        out = self.backend.neutral()
+        self.commanding = True
+        if self.failsafe != why:
+            self.failsafe = why
+            out += self._note(mavlink.MAV_SEVERITY_WARNING, f"failsafe: {why}, neutral thrust")
+        self.engaged = False
+        return out
+
+    def _engage(self) -> list[Message]:
+        assert self.sample is not None
+        st = self.sample.state
+        try:
+            self.trajectory = self._build(self.mission, (st.x, st.y))
+        except MissionRejected as exc:
+            self.mission, self.mission_source = (), ""
+            return self._note(mavlink.MAV_SEVERITY_ERROR, f"mission unusable: {exc.message}")
+        self.pipeline.reset()
+        self.session = self.engaged = True
+        self.t0 = self.sample.t
+        self.t_traj = 0.0
+        self.last_tick_t = None
+        self._reached_upto = -1.0
+        self.metrics = MetricsAccumulator(FLOAT, track_overshoot=False, track_position=True)
+        return self._note(
+            mavlink.MAV_SEVERITY_INFO, f"engaged: {self.trajectory.duration:.0f} s path"
+        )
+
+    def tick(self, now: float) -> list[Message]:
+        """One control tick: engagement logic, then guidance + controller + output."""
+        why = self._blocker(now)
+        if why is not None:
+            self.reason = why
+            if why in ("state stale", "heartbeat lost") and self.session:
+                return self._enter_failsafe(why)
+            if self.session or self.commanding:
+                return self._end_session(why)
+            return []
+        out: list[Message] = []
+        if not self.session:
+            out += self._engage()
+            if not self.session:
+                return out
+        elif not self.engaged:  # resuming after a failsafe: restart the controller, s = 0
+            self.pipeline.reset()
+            self.engaged = True
+            self.failsafe = None
+            self.last_tick_t = None
+            out += self._note(mavlink.MAV_SEVERITY_INFO, "failsafe cleared, tracking resumed")
+        self.reason = "tracking"
+        return out + self._control(now)
+
+    def _control(self, now: float) -> list[Message]:
+        assert self.sample is not None and self.trajectory is not None
+        sample = self.sample
+        st = sample.state
+        traj = self.trajectory
+        if self.s.timing == "odometry" and self.last_tick_t is not None:
+            dt = min(max(sample.t - self.last_tick_t, 0.0), self.s.max_tick_dt_s)
+        else:
+            dt = 1.0 / self.s.control_rate_hz
+        if dt <= 0.0:
+            return []
+        self.last_tick_t = sample.t
+        t = sample.t - self.t0
+        out: list[Message] = []
+        if t > traj.duration:
+            return self._complete()
+        p = traj.sample(t)
+        o = self.pipeline.step_trajectory(dt, p, st)
+        self.last_out = o
+        ex, ey = st.x - p.x, st.y - p.y
+        err = math.sqrt(ex * ex + ey * ey)
+        self.last_position_error = err
+        if self.metrics is not None:
+            self.metrics.update(t, dt, o.e_u, o.e_psi, st.u, o.u_d, o.saturated, o.T_port,
+                                o.T_stbd, err)
+        out += self.backend.command(o.T_port, o.T_stbd)
+        self.commanding = True
+        for seq in traj.reached_between(self._reached_upto, t):
+            out += self._reached(seq)
+        self._reached_upto = t
+        self.t_traj = t
+        return out
+
+    def _reached(self, seq: int) -> list[Message]:
+        if self.mission_source == "companion":
+            return self.server.item_reached(seq)
+        out: list[Message] = [mavlink.MAVLink_mission_item_reached_message(seq)]
+        out.append(mavlink.MAVLink_mission_set_current_message(*self.autopilot, seq))
+        return out
+
+    def _complete(self) -> list[Message]:
+        out = self.backend.neutral()
+        traj = self.trajectory
+        assert traj is not None
+        for seq in traj.reached_between(self._reached_upto, math.inf):
+            out += self._reached(seq)
+        self.completed = True
+        self.completed_count += 1
+        out += self._note(mavlink.MAV_SEVERITY_INFO, "mission complete")
+        self.session = self.engaged = False
+        self.trajectory = None
+        self.reason = "mission complete"
+        return out
+
+    # ------------------------------------------------------------------ housekeeping
+    def periodic(self, now: float) -> list[Message]:
+        out: list[Message] = []
+        if now - self.last_heartbeat_sent >= HEARTBEAT_PERIOD_S:
+            self.last_heartbeat_sent = now
+            out.append(
+                mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                    mavlink.MAV_STATE_ACTIVE, 3,
+                )
+            )
+        fresh = self.sample_wall is not None and now - self.sample_wall < self.s.odometry_timeout_s
+        if self.last_heartbeat is not None and not fresh:
+            if now - self.last_stream_request >= self.s.stream_request_period_s:
+                self.last_stream_request = now
+                out += self._stream_requests()
+        out += self.server.poll(now)
+        out += self._server_events()
+        if self.mirror is not None:
+            out += self.mirror.poll(now)
+            out += self._check_mirror()
+        # In odometry timing nothing ticks while the state is stale: failsafe from here.
+        if self.s.timing == "odometry" and self.session:
+            why = self._blocker(now)
+            if why is not None:
+                out += self.tick(now)
+        if self.completed and (not self.armed or self.custom_mode != self.s.engage_custom_mode):
+            self.completed = False  # a new engagement may run the mission again
+        return out
+
+    def _stream_requests(self) -> list[Message]:
+        interval_us = US_PER_S / self.s.stream_rate_hz
+        src = self.s.state_source
+        ids = STATE_MESSAGES["local_position" if src == "local_position" else "odometry"]
+        if src == "auto" and not self.state_in.seen_odometry:
+            ids = ids + STATE_MESSAGES["local_position"]
+        out = [
+            mavlink.MAVLink_command_long_message(
+                *self.autopilot, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(i), interval_us,
+                0, 0, 0, 0, 0,
+            )
+            for i in ids
+        ]
+        if self.origin is None:
+            out.append(
+                mavlink.MAVLink_command_long_message(
+                    *self.autopilot, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                    float(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN), 0, 0, 0, 0, 0, 0,
+                )
+            )
+        return out
+
+    def shutdown(self) -> list[Message]:
+        """Neutral thrust, then release: what to send before the process exits."""
+        out = self.backend.neutral()
+        if self.commanding or self.session:
+            out += self.backend.release()
+        self.commanding = False
+        self.session = self.engaged = False
+        return out
+
+    def status(self) -> Status:
+        o, st = self.last_out, (self.sample.state if self.sample else None)
+        nan = math.nan
+        return Status(
+            engaged=self.engaged,
+            reason=self.reason if self.failsafe is None else f"failsafe: {self.failsafe}",
+            t=self.t_traj,
+            position_error=self.last_position_error,
+            u=st.u if st else nan,
+            u_d=o.u_d if o else nan,
+            psi=FLOAT.wrap(st.psi) if st else nan,
+            psi_d=o.psi_d if o else nan,
+            T_port=o.T_port if o else nan,
+            T_stbd=o.T_stbd if o else nan,
+            K1_u=o.K1_u if o else nan,
+            K1_psi=o.K1_psi if o else nan,
+        )
+

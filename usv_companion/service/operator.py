@@ -1,0 +1,134 @@
+"""A minimal ground-station role over MAVLink: upload a mission, arm, set a mode.
+
+Used by `usv-companion upload` and by `--sitl` (which plays the operator for the demo).
+It talks through its own link, exactly as QGroundControl or MAVProxy would.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from usv_companion.cli_util import UsageError
+from usv_companion.mavlink.codec import Decoder, Encoder, MAVLink_message
+from usv_companion.mavlink.link import Address, Link, LinkUrl
+from usv_companion.mavlink.mission_files import MissionFileError, read_plan, read_wpl
+from usv_companion.mavlink.mission_items import MissionItem
+from usv_companion.mavlink.mission_protocol import MISSION_RESULT_TIMEOUT, MissionClient
+
+GCS_SYSID = 255  # the conventional ground-station system id
+GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER
+POLL_S = 0.02
+COMMAND_RETRY_S = 0.5
+COMMAND_ATTEMPTS = 5
+
+
+def read_mission_file(path: str | Path) -> list[MissionItem]:
+    """A QGC WPL 110 file or a QGroundControl `.plan`, as mission items."""
+    p = Path(path)
+    try:
+        if p.suffix.lower() == ".plan":
+            return list(read_plan(p).items)
+        return read_wpl(p)
+    except OSError as exc:
+        raise UsageError(f"cannot read {p}: {exc.strerror or exc}") from None
+    except MissionFileError as exc:
+        raise UsageError(str(exc)) from None
+
+
+class Operator:
+    """Ground-station side of a link: waits for heartbeats, runs protocols."""
+
+    def __init__(self, url: LinkUrl, sysid: int = GCS_SYSID, compid: int = GCS_COMPID) -> None:
+        self.link = Link(url)
+        self.encoder = Encoder(sysid, compid)
+        self.decoders: dict[Address, Decoder] = {}
+        self.sysid, self.compid = sysid, compid
+        self.inbox: asyncio.Queue[MAVLink_message] = asyncio.Queue()
+        self.heartbeats: dict[tuple[int, int], MAVLink_message] = {}
+        self.statustexts: list[str] = []
+
+    async def open(self) -> None:
+        await self.link.open(self._on_data)
+
+    def close(self) -> None:
+        self.link.close()
+
+    def _on_data(self, data: bytes, addr: Address) -> None:
+        dec = self.decoders.setdefault(addr, Decoder())
+        for m in dec.decode(data):
+            src = (m.get_srcSystem(), m.get_srcComponent())
+            kind = m.get_type()
+            if kind == "HEARTBEAT":
+                self.heartbeats[src] = m
+            elif kind == "STATUSTEXT":
+                self.statustexts.append(m.text)
+            self.inbox.put_nowait(m)
+
+    def send(self, msgs: Sequence[MAVLink_message]) -> None:
+        for m in msgs:
+            self.link.send(self.encoder.encode(m))
+
+    async def wait_heartbeat(self, target: tuple[int, int], timeout: float) -> MAVLink_message:
+        end = time.monotonic() + timeout
+        while target not in self.heartbeats:
+            if time.monotonic() > end:
+                raise TimeoutError(f"no HEARTBEAT from {target[0]}/{target[1]} in {timeout:g} s")
+            # a udpout link must speak first so the far end learns our address
+            self.send([mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)])
+            await asyncio.sleep(0.2)
+        return self.heartbeats[target]
+
+    async def upload(
+        self, items: Sequence[MissionItem], target: tuple[int, int], timeout: float = 30.0
+    ) -> tuple[int, str]:
+        """Run the mission upload; (MAV_MISSION_RESULT or timeout sentinel, message)."""
+        client = MissionClient(self.sysid, self.compid, *target)
+        self.send(client.start_upload(list(items), time.monotonic()))
+        end = time.monotonic() + timeout
+        while not client.done:
+            if time.monotonic() > end:
+                return MISSION_RESULT_TIMEOUT, "upload timed out"
+            try:
+                m = await asyncio.wait_for(self.inbox.get(), POLL_S)
+                if (m.get_srcSystem(), m.get_srcComponent()) == target:
+                    self.send(client.handle(m, time.monotonic()))
+            except asyncio.TimeoutError:
+                pass
+            self.send(client.poll(time.monotonic()))
+        return int(client.result if client.result is not None else -1), client.error
+
+    async def command(
+        self, target: tuple[int, int], command: int, *params: float, timeout: float = 5.0
+    ) -> int:
+        """COMMAND_LONG with retries until its COMMAND_ACK; returns the MAV_RESULT."""
+        p = list(params) + [0.0] * (7 - len(params))
+        end = time.monotonic() + timeout
+        for attempt in range(COMMAND_ATTEMPTS):
+            self.send([mavlink.MAVLink_command_long_message(*target, command, attempt, *p)])
+            retry_at = time.monotonic() + COMMAND_RETRY_S
+            while time.monotonic() < min(retry_at, end):
+                try:
+                    m = await asyncio.wait_for(self.inbox.get(), POLL_S)
+                except asyncio.TimeoutError:
+                    continue
+                if m.get_type() == "COMMAND_ACK" and m.command == command:
+                    if (m.get_srcSystem(), m.get_srcComponent()) == target:
+                        return int(m.result)
+            if time.monotonic() >= end:
+                break
+        raise TimeoutError(f"no COMMAND_ACK for command {command}")
+
+    async def arm(self, target: tuple[int, int], arm: bool) -> int:
+        return await self.command(target, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
+
+    async def set_mode(self, target: tuple[int, int], custom_mode: int) -> int:
+        return await self.command(
+            target, mavlink.MAV_CMD_DO_SET_MODE,
+            float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(custom_mode),
+        )

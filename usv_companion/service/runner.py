@@ -1,0 +1,161 @@
+"""The asyncio shell around `CompanionCore`: bytes in and out, clocks, nothing else.
+
+Realtime timing: a fixed-rate tick on the monotonic clock whose phase is pulled
+(a slow phase-locked loop) to just after the odometry arrivals, so a sample is used
+within a fraction of a millisecond of arriving; if samples stop, the timer keeps
+ticking (and the core's failsafe commands neutral). Odometry timing: one tick per
+accepted sample, timed by the samples' own timestamps (lockstep SITL, speed-up).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import Callable
+
+from usv_companion.config.companion import CompanionConfig
+from usv_companion.mavlink.codec import Decoder, Encoder, MAVLink_message
+from usv_companion.mavlink.link import Address, Link, parse_link_url
+from usv_companion.service.core import CompanionCore
+
+log = logging.getLogger("usv_companion")
+
+HOUSEKEEPING_HZ = 20.0
+PLL_GAIN = 0.2  # fraction of the phase error corrected per sample
+PLL_MAX_SLEW_S = 0.0005  # at most this much phase correction per sample
+PLL_LEAD_S = 0.0003  # aim ticks this long after the sample arrival
+EARLY_WINDOW_S = 0.002  # a sample this close before a deadline triggers the tick at once
+SHUTDOWN_FLUSH_S = 0.05
+
+
+class CompanionService:
+    """Run `CompanionCore` on a MAVLink link until `stop` is set."""
+
+    def __init__(
+        self,
+        cfg: CompanionConfig,
+        on_status: Callable[[CompanionCore], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.cfg = cfg
+        s = cfg.settings
+        self.clock = clock
+        self.link = Link(parse_link_url(s.link))
+        self.encoder = Encoder(s.sysid, s.compid)
+        self.decoders: dict[Address, Decoder] = {}
+        self.core = CompanionCore(cfg, clock())
+        self.on_status = on_status
+        self.period = 1.0 / s.control_rate_hz
+        self.deadline = 0.0
+        self._timer: asyncio.TimerHandle | None = None
+        self.tick_times: list[float] = []  # wall time of each realtime tick (bench/tests)
+        self.record_ticks = False
+        self.latencies: list[float] = []  # sample arrival -> command sent, odometry timing
+        self._arrival = 0.0
+        self.sent_messages = 0
+
+    # ------------------------------------------------------------------ output
+    def send(self, msgs: list[MAVLink_message]) -> None:
+        for m in msgs:
+            try:
+                data = self.encoder.encode(m)
+            except Exception:  # noqa: BLE001 - a message we built wrong must not stop the loop
+                log.exception("cannot encode %s", m.get_type())
+                continue
+            self.link.send(data)
+            self.sent_messages += 1
+
+    # ------------------------------------------------------------------ input
+    def _on_datagram(self, data: bytes, addr: Address) -> None:
+        dec = self.decoders.get(addr)
+        if dec is None:
+            dec = self.decoders[addr] = Decoder()
+        now = self.clock()
+        for msg in dec.decode(data):
+            try:
+                self.send(self.core.handle(msg, now))
+            except Exception:  # noqa: BLE001 - hostile input must not kill the service
+                log.exception("error handling %s", msg.get_type())
+            if self.core.take_new_sample():
+                self._on_sample(now)
+
+    def _on_sample(self, now: float) -> None:
+        if self.cfg.settings.timing == "odometry":
+            self._safe_tick(now)
+            self.latencies.append(self.clock() - now)
+            return
+        # Pull the tick grid so that arrivals land PLL_LEAD_S before a deadline.
+        P = self.period
+        err = (now + PLL_LEAD_S) - self.deadline
+        err = (err + 0.5 * P) % P - 0.5 * P
+        self.deadline += max(-PLL_MAX_SLEW_S, min(PLL_MAX_SLEW_S, PLL_GAIN * err))
+        if 0.0 <= self.deadline - now <= EARLY_WINDOW_S:
+            self._arrival = now
+            self._fire()
+
+    # ------------------------------------------------------------------ ticks
+    def _safe_tick(self, now: float) -> None:
+        try:
+            out = self.core.tick(now)
+        except Exception:  # noqa: BLE001 - a bug in one tick gives neutral thrust, not a crash
+            self.core.tick_errors += 1
+            log.exception("control tick failed; commanding neutral thrust")
+            out = self.core.backend.neutral()
+        self.send(out)
+
+    def _fire(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        now = self.clock()
+        if self.record_ticks:
+            self.tick_times.append(now)
+        self._safe_tick(now)
+        if self._arrival:
+            self.latencies.append(self.clock() - self._arrival)
+            self._arrival = 0.0
+        self.deadline += self.period
+        if self.deadline < now:  # we fell behind (loop stalled): skip, do not burst
+            self.deadline = now + self.period
+        self._schedule()
+
+    def _schedule(self) -> None:
+        loop = asyncio.get_running_loop()
+        # call_at uses the loop clock (time.monotonic), the same as self.clock by default
+        self._timer = loop.call_at(self.deadline, self._fire)
+
+    # ------------------------------------------------------------------ main
+    async def run(self, stop: asyncio.Event) -> int:
+        await self.link.open(self._on_datagram)
+        log.info("link %s open", self.link.url)
+        self.send(self.core.periodic(self.clock()))
+        if self.cfg.settings.timing == "realtime":
+            self.deadline = self.clock() + self.period
+            self._schedule()
+        housekeeping = asyncio.create_task(self._housekeeping(stop))
+        try:
+            await stop.wait()
+        finally:
+            housekeeping.cancel()
+            if self._timer is not None:
+                self._timer.cancel()
+            self.send(self.core.shutdown())
+            await asyncio.sleep(SHUTDOWN_FLUSH_S)
+            self.link.close()
+        return 0
+
+    async def _housekeeping(self, stop: asyncio.Event) -> None:
+        period = 1.0 / HOUSEKEEPING_HZ
+        status_period = self.cfg.settings.status_period_s
+        next_status = self.clock() + status_period
+        while not stop.is_set():
+            await asyncio.sleep(period)
+            now = self.clock()
+            try:
+                self.send(self.core.periodic(now))
+            except Exception:  # noqa: BLE001
+                log.exception("housekeeping failed")
+            if self.on_status is not None and now >= next_status:
+                next_status = now + status_period
+                self.on_status(self.core)

@@ -1,0 +1,205 @@
+"""`usv-companion --sitl`: the bundled simulator and the service, closed loop on loopback.
+
+Starts `usv-sim serve` as a child process on free UDP ports, runs the companion
+service against it, and plays the operator (a ground-station link of its own): upload
+the demo trajectory (the paper's 5.2 path as mission items) to the vehicle, arm, switch
+to GUIDED, watch the companion track it, then disarm and stop. The onboard package
+never imports the simulator: it is a separate process here, as the autopilot is on a boat.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import json
+import math
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from usv_companion.config.companion import ROVER_MODES, CompanionConfig
+from usv_companion.config.loader import config_dir
+from usv_companion.mavlink.link import LinkUrl
+from usv_companion.service.core import CompanionCore
+from usv_companion.service.operator import Operator, read_mission_file
+from usv_companion.service.runner import CompanionService
+
+LOOPBACK = "127.0.0.1"
+SIM_START_TIMEOUT_S = 20.0
+MIRROR_TIMEOUT_S = 20.0
+END_MARGIN_S = 60.0  # wall-clock slack past the path's duration before giving up
+DEMO_MISSION = "missions/paper-5.2.waypoints"
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((LOOPBACK, 0))
+        return int(s.getsockname()[1])
+
+
+@dataclasses.dataclass
+class SitlOptions:
+    lockstep: bool = False
+    speedup: float | None = None
+    seed: int = 0
+    disturbances: str = "paper-5.2"
+    mission: Path | None = None
+    quiet: bool = False
+    json: bool = False
+
+
+def _status_line(core: CompanionCore) -> str:
+    s = core.status()
+
+    def f(v: float, spec: str) -> str:
+        return "  -  " if not math.isfinite(v) else format(v, spec)
+
+    return (
+        f"t={s.t:6.1f}s  err={f(s.position_error, '5.2f')}m  u={f(s.u, '4.2f')}/"
+        f"{f(s.u_d, '4.2f')}  psi={f(s.psi, '+5.2f')}/{f(s.psi_d, '+5.2f')}  "
+        f"T={f(s.T_port, '+5.1f')},{f(s.T_stbd, '+5.1f')}N  "
+        f"K1={f(s.K1_u, '4.1f')},{f(s.K1_psi, '4.1f')}  [{s.reason}]"
+    )
+
+
+async def _run(cfg: CompanionConfig, opt: SitlOptions) -> int:
+    sim_port, gcs_port = free_udp_port(), free_udp_port()
+    timing = "odometry" if (opt.lockstep or opt.speedup) else "realtime"
+    settings = dataclasses.replace(
+        cfg.settings, link=f"udpout:{LOOPBACK}:{sim_port}", timing=timing
+    )
+    cfg = dataclasses.replace(cfg, settings=settings)
+    mode = ["--lockstep"] if opt.lockstep else (
+        ["--speedup", str(opt.speedup)] if opt.speedup else ["--realtime"]
+    )
+    sim_cmd = [
+        sys.executable, "-m", "sim_bridge.cli", "serve", "--listen", f"{LOOPBACK}:{sim_port}",
+        "--gcs", f"{LOOPBACK}:{gcs_port}", "--seed", str(opt.seed), "--disturbances",
+        opt.disturbances, "--start-paused", *mode,
+    ]
+    items = read_mission_file(opt.mission or config_dir() / DEMO_MISSION)
+    sim = await asyncio.create_subprocess_exec(
+        *sim_cmd, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE
+    )
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, stop.set)
+    tty = sys.stdout.isatty()
+
+    def on_status(core: CompanionCore) -> None:
+        if opt.quiet or opt.json:
+            return
+        line = _status_line(core)
+        print(("\r" + line + "\x1b[K") if tty else line, end="" if tty else "\n", flush=True)
+
+    service = CompanionService(cfg, on_status=on_status)
+    operator = Operator(LinkUrl("udpin", LOOPBACK, gcs_port))
+    await operator.open()
+    svc = asyncio.create_task(service.run(stop))
+    vehicle = (cfg.settings.sysid, cfg.settings.autopilot_compid)
+    rc = 0
+    t_start = time.monotonic()
+    try:
+        await _wait_or_stop(operator.wait_heartbeat(vehicle, SIM_START_TIMEOUT_S), stop)
+        result, text = await _wait_or_stop(operator.upload(items, vehicle), stop)
+        if result != 0:
+            raise RuntimeError(f"mission upload to the simulator failed: {text}")
+        core = service.core
+        await _until(lambda: core.mission_source == "autopilot", MIRROR_TIMEOUT_S, stop,
+                     "the companion did not mirror the mission")
+        await _wait_or_stop(operator.arm(vehicle, True), stop)
+        await _wait_or_stop(operator.set_mode(vehicle, ROVER_MODES[cfg.settings.engage_mode]),
+                            stop)
+        duration = _duration(core)
+        await _until(lambda: core.completed_count > 0, duration + END_MARGIN_S, stop,
+                     "the mission did not complete in time")
+        await _wait_or_stop(operator.arm(vehicle, False), stop)
+    except _Stopped:
+        rc = 130
+    except (TimeoutError, RuntimeError) as exc:
+        sys.stderr.write(f"\nusv-companion --sitl: {exc}\n")
+        rc = 1
+    finally:
+        stop.set()
+        await svc
+        operator.close()
+        if sim.returncode is None:
+            sim.terminate()
+            try:
+                await asyncio.wait_for(sim.wait(), 5.0)
+            except asyncio.TimeoutError:
+                sim.kill()
+                await sim.wait()
+        err = (await sim.stderr.read()).decode(errors="replace") if sim.stderr else ""
+    if tty and not (opt.quiet or opt.json):
+        print()
+    if rc == 1 and err.strip():
+        sys.stderr.write("simulator said:\n" + err[-2000:])
+    summary = _summary(service.core, opt, time.monotonic() - t_start)
+    if opt.json:
+        print(json.dumps(summary, sort_keys=True))
+    else:
+        print("summary")
+        for k, v in summary.items():
+            print(f"  {k:32s} {'n/a' if v is None else v}")
+    return rc
+
+
+def _duration(core: CompanionCore) -> float:
+    from usv_companion.trajectory.from_mission import mission_to_trajectory
+
+    m = core.s.mission
+    traj = mission_to_trajectory(list(core.mission), core.origin, None, m.default_speed,
+                                 m.far_threshold_m, skip_home=m.skip_home, max_speed=m.max_speed)
+    return traj.duration
+
+
+class _Stopped(Exception):
+    pass
+
+
+async def _wait_or_stop(aw: Any, stop: asyncio.Event) -> Any:
+    task = asyncio.ensure_future(aw)
+    stopper = asyncio.ensure_future(stop.wait())
+    done, _ = await asyncio.wait({task, stopper}, return_when=asyncio.FIRST_COMPLETED)
+    if task in done:
+        stopper.cancel()
+        return task.result()
+    task.cancel()
+    raise _Stopped
+
+
+async def _until(cond: Any, timeout: float, stop: asyncio.Event, what: str) -> None:
+    end = time.monotonic() + timeout
+    while not cond():
+        if stop.is_set():
+            raise _Stopped
+        if time.monotonic() > end:
+            raise TimeoutError(what)
+        await asyncio.sleep(0.05)
+
+
+def _summary(core: CompanionCore, opt: SitlOptions, wall: float) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "scenario": "sitl", "controller": core.cfg.control.controller.type, "seed": opt.seed,
+        "disturbances": opt.disturbances, "completed": core.completed_count > 0,
+        "output": core.s.output, "timing": core.s.timing,
+    }
+    if core.metrics is not None:
+        m = core.metrics.result(wall)
+        out.update({k: (None if v is None else float(v)) for k, v in m.items()})
+        out["duration_s"] = core.metrics.time
+    out["wall_time_s"] = wall
+    out["state_rejected"] = sum(core.state_in.rejected.values())
+    out["tick_errors"] = core.tick_errors
+    return out
+
+
+def run_sitl(cfg: CompanionConfig, opt: SitlOptions) -> int:
+    return asyncio.run(_run(cfg, opt))

@@ -1,0 +1,119 @@
+"""Boat state from MAVLink: ODOMETRY, or LOCAL_POSITION_NED with ATTITUDE (issue 4 scope 2).
+
+Samples that are not finite, in an unexpected frame, implausible, or not newer than the
+last accepted one are rejected and counted by reason; they never reach the controller.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from usv_companion.pipeline import BoatState
+
+US_PER_S = 1e6
+MS_PER_S = 1e3
+# Plausibility limits: a surface boat's state beyond these is a corrupt sample.
+MAX_POSITION_M = 1.0e6
+MAX_SPEED_M_S = 30.0
+MAX_YAW_RATE_RAD_S = 20.0
+# LOCAL_POSITION_NED is paired with the ATTITUDE closest in time, at most this far apart.
+ATTITUDE_PAIRING_S = 0.1
+
+
+@dataclass(frozen=True)
+class StateSample:
+    t: float  # the autopilot's timestamp [s]
+    state: BoatState
+
+
+def yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float:
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+class StateInput:
+    """Turns state messages into validated `StateSample`s (`source`: odometry,
+    local_position or auto: ODOMETRY once seen, LOCAL_POSITION_NED + ATTITUDE before)."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+        self.rejected: Counter[str] = Counter()
+        self.accepted = 0
+        self.last_t: float | None = None
+        self.seen_odometry = False
+        self._attitude: tuple[float, float, float] | None = None  # (t, yaw, yawspeed)
+
+    def reset_clock(self) -> None:
+        """Forget the last timestamp (the autopilot rebooted or the link was re-made)."""
+        self.last_t = None
+
+    def _reject(self, reason: str) -> None:
+        self.rejected[reason] += 1
+
+    def handle(self, msg: Any) -> StateSample | None:
+        kind = msg.get_type()
+        if kind == "ODOMETRY" and self.source in ("odometry", "auto"):
+            self.seen_odometry = True
+            return self._odometry(msg)
+        if kind == "ATTITUDE" and self.source in ("local_position", "auto"):
+            vals = (msg.time_boot_ms / MS_PER_S, msg.yaw, msg.yawspeed)
+            if all(math.isfinite(v) for v in vals):
+                self._attitude = vals
+            else:
+                self._reject("not_finite")
+            return None
+        if kind == "LOCAL_POSITION_NED" and (
+            self.source == "local_position" or (self.source == "auto" and not self.seen_odometry)
+        ):
+            return self._local_position(msg)
+        return None
+
+    def _accept(self, t: float, s: BoatState) -> StateSample | None:
+        if not all(math.isfinite(c) for c in (t, *s)):
+            self._reject("not_finite")
+            return None
+        if abs(s.x) > MAX_POSITION_M or abs(s.y) > MAX_POSITION_M:
+            self._reject("implausible")
+            return None
+        if math.hypot(s.u, s.v) > MAX_SPEED_M_S or abs(s.r) > MAX_YAW_RATE_RAD_S:
+            self._reject("implausible")
+            return None
+        if self.last_t is not None and t <= self.last_t:
+            self._reject("old_or_repeated")
+            return None
+        self.last_t = t
+        self.accepted += 1
+        return StateSample(t, s)
+
+    def _odometry(self, m: Any) -> StateSample | None:
+        frames = (m.frame_id, m.child_frame_id)
+        if frames != (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD):
+            self._reject("wrong_frame")
+            return None
+        q = m.q
+        if not all(math.isfinite(c) for c in q):
+            self._reject("not_finite")
+            return None
+        norm = math.sqrt(sum(c * c for c in q))
+        if not 0.5 < norm < 1.5:
+            self._reject("implausible")
+            return None
+        psi = yaw_from_quaternion(*(c / norm for c in q))
+        s = BoatState(float(m.x), float(m.y), psi, float(m.vx), float(m.vy), float(m.yawspeed))
+        return self._accept(m.time_usec / US_PER_S, s)
+
+    def _local_position(self, m: Any) -> StateSample | None:
+        t = m.time_boot_ms / MS_PER_S
+        att = self._attitude
+        if att is None or abs(att[0] - t) > ATTITUDE_PAIRING_S:
+            self._reject("no_attitude")
+            return None
+        psi, r = att[1], att[2]
+        c, s = math.cos(psi), math.sin(psi)
+        vx, vy = float(m.vx), float(m.vy)
+        state = BoatState(float(m.x), float(m.y), psi, c * vx + s * vy, -s * vx + c * vy, r)
+        return self._accept(t, state)
