@@ -1,0 +1,142 @@
+"""In-memory closed loop for the companion core: Plant <-> MAVLink bytes <-> CompanionCore.
+
+No sockets: every message is packed and parsed by pymavlink as on a link, so the
+core sees exactly what it would see over UDP. Used by the core's unit tests.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sim_bridge.disturbances import load_disturbances
+from sim_bridge.plant import Plant
+from usv_companion.config.companion import ROVER_MODES, load_companion
+from usv_companion.config.loader import config_dir
+from usv_companion.control.allocation import Allocator
+from usv_companion.core.xp import FLOAT
+from usv_companion.mavlink.codec import Decoder, Encoder
+from usv_companion.mavlink.mission_files import read_wpl
+from usv_companion.mavlink.mission_protocol import MissionClient
+from usv_companion.mavlink.thrust_table import ThrustMap
+from usv_companion.service.core import CompanionCore
+
+DT = 0.01
+
+
+class Harness:
+    def __init__(self, seed: int = 0, preset: str = "paper-5.2", output: str = "rc_override",
+                 timing: str = "odometry") -> None:
+        cfg = load_companion()
+        cfg = replace(cfg, settings=replace(cfg.settings, output=output, timing=timing))
+        self.cfg = cfg
+        self.core = CompanionCore(cfg, 0.0)
+        self.plant = Plant(cfg.vehicle, load_disturbances(preset), seed)
+        self.alloc = Allocator(cfg.vehicle, FLOAT)
+        self.map = ThrustMap(cfg.thrusters)
+        self.vehicle_enc = Encoder(1, 1)
+        self.gcs_enc = Encoder(255, 190)
+        self.dec = Decoder()
+        self.core_enc = Encoder(1, 191)
+        self.pwm = [cfg.thrusters.neutral_pwm, cfg.thrusters.neutral_pwm]
+        self.armed = False
+        self.mode = ROVER_MODES["MANUAL"]
+        self.now = 0.0
+        self.sent: list = []
+        self.odometry_on = True
+
+    def deliver(self, enc: Encoder, msg) -> list:
+        out = []
+        for m in self.dec.decode(enc.encode(msg)):
+            out += self.core.handle(m, self.now)
+        return self._through_wire(out)
+
+    def _through_wire(self, msgs: list) -> list:
+        back = []
+        for m in msgs:
+            back += Decoder().decode(self.core_enc.encode(m))
+        self.sent += back
+        for m in back:
+            self._apply(m)
+        return back
+
+    def _apply(self, m) -> None:
+        t = self.cfg.thrusters
+        if m.get_type() == "RC_CHANNELS_OVERRIDE":
+            chans = [getattr(m, f"chan{i}_raw") for i in range(1, 19)]
+            for k, ch in enumerate((t.port.rc_channel, t.stbd.rc_channel)):
+                v = chans[ch - 1]
+                if v == 0:
+                    self.pwm[k] = t.neutral_pwm
+                elif v != 65535:
+                    self.pwm[k] = v
+        elif m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_SERVO:
+            for k, ch in enumerate((t.port.servo, t.stbd.servo)):
+                if int(m.param1) == ch:
+                    self.pwm[k] = int(m.param2)
+        elif m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_ACTUATOR:
+            params = [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6]
+            for k, idx in enumerate((t.port.actuator, t.stbd.actuator)):
+                v = params[idx - 1]
+                if math.isfinite(v):
+                    self.pwm[k] = self.map.actuator_to_pwm(v)
+
+    def heartbeat(self) -> list:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        hb = mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.mode,
+            mavlink.MAV_STATE_ACTIVE, 3)
+        return self.deliver(self.vehicle_enc, hb)
+
+    def odometry(self):
+        z = self.plant.z
+        psi = z[2]
+        q = [math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)]
+        nan = float("nan")
+        return mavlink.MAVLink_odometry_message(
+            int(round(self.plant.t * 1e6)), mavlink.MAV_FRAME_LOCAL_NED,
+            mavlink.MAV_FRAME_BODY_FRD, z[0], z[1], 0.0, q, z[3], z[4], 0.0, 0.0, 0.0, z[5],
+            [nan] * 21, [nan] * 21)
+
+    def upload_to_companion(self, items) -> int:
+        client = MissionClient(255, 190, 1, 191)
+        out = client.start_upload(items, self.now)
+        for _ in range(10 * len(items) + 10):
+            replies = []
+            for m in out:
+                replies += self.deliver(self.gcs_enc, m)
+            out = []
+            for r in replies:
+                out += client.handle(r, self.now)
+            if client.done:
+                return int(client.result)
+        return -99
+
+    def step(self) -> None:
+        """One plant period: odometry to the core, its commands to the plant."""
+        k = round(self.now / DT)
+        if k % 100 == 0:
+            self.heartbeat()
+        if self.odometry_on:
+            self.deliver(self.vehicle_enc, self.odometry())
+            if self.core.take_new_sample():
+                self._through_wire(self.core.tick(self.now))
+        if k % 5 == 0:
+            self._through_wire(self.core.periodic(self.now))
+        active = self.armed and self.mode != ROVER_MODES["HOLD"]
+        thrust = [self.map.pwm_to_thrust(p) if active else 0.0 for p in self.pwm]
+        tau_u, tau_r = self.alloc.forces(*thrust)
+        self.plant.step(DT, tau_u, tau_r)
+        self.now = round(self.now + DT, 9)
+
+    def run(self, seconds: float) -> None:
+        for _ in range(int(round(seconds / DT))):
+            self.step()
+
+
+def demo_items():
+    return read_wpl(config_dir() / "missions" / "paper-5.2.waypoints")
