@@ -24,6 +24,13 @@ companion:
     mirror_vehicle: true         # download the autopilot's mission and track it
     protocol_timeout_s: 1.5      # mission protocol retry timeout
     protocol_retries: 5
+  logs:
+    dir: ""                      # folder for usv-companion.tlog and ticks.csv; "" = no logs (--log-dir)
+    tlog: true                   # MAVLink .tlog of every frame sent and received, plus TICK records
+    csv: true                    # one CSV row of controller state per engaged tick
+    max_bytes: 50000000          # rotate a log file when it would exceed this size
+    backups: 5                   # rotated files kept (.1 newest ... .N oldest)
+  state_dir: ""                  # folder for persisted parameters and missions; "" = none (--state-dir)
   files:
     vehicle: vehicle.yaml        # nominal model for the controller
     control: control.yaml        # controller gains, guidance, reference filter

@@ -71,7 +71,7 @@ def cmd_scenario(args: Any) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration must be > 0, got {args.duration}")
     if args.plot is not None:
-        from sim_bridge.plotting import PlotUnavailable, require_matplotlib
+        from usv_companion.plotting import PlotUnavailable, require_matplotlib
 
         try:
             require_matplotlib()
@@ -94,7 +94,7 @@ def cmd_scenario(args: Any) -> int:
     if args.csv is not None and res.trace is not None:
         write_trace_csv(args.csv, res.trace)
     if args.plot is not None and res.trace is not None:
-        from sim_bridge.plotting import plot_traces
+        from usv_companion.plotting import plot_traces
 
         traces = {controller: res.trace}
         if args.compare:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import timeit
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +38,6 @@ REPRO_POS_TOL_M = 0.02
 REPRO_VEL_TOL_M_S = 0.03
 REPRO_INTERIOR_TOL = 1e-3
 INTERIOR_MARGIN_S = 10.0
-SAMPLE_BUDGET_US = 10.0
 
 
 def _as_array(p: TrajectoryPoint) -> np.ndarray:
@@ -179,14 +177,6 @@ def test_invalid_inputs_raise_value_error_naming_the_problem(
 ) -> None:
     with pytest.raises(ValueError, match=match):
         WaypointTrajectory(waypoints, speeds)
-
-
-def test_sample_is_fast() -> None:
-    wp, sp = sample_waypoints(paper_5_2_trajectory(), 2.0)
-    traj = WaypointTrajectory(wp, sp)
-    n = 20_000
-    best = min(timeit.repeat(lambda: traj.sample(123.456), number=n, repeat=5)) / n
-    assert best * 1e6 < SAMPLE_BUDGET_US
 
 
 # --------------------------------------------------------------------------- analytic

@@ -40,6 +40,13 @@ def build_parser() -> OneLineParser:
     p.add_argument("--quiet", action="store_true", help="no live status line")
     p.add_argument("--json", action="store_true", help="with --sitl: print the summary as JSON")
     p.add_argument("-v", "--verbose", action="store_true", help="log debug output")
+    p.add_argument("--log-dir", help="write usv-companion.tlog and ticks.csv here")
+    p.add_argument("--state-dir", help="persist parameters and missions here")
+    p.add_argument("--print-config", action="store_true", help="print the effective configuration")
+    p.add_argument(
+        "--inject-stall", metavar="AT:SECONDS",
+        help="testing aid: block the control loop at monotonic AT s after start for SECONDS",
+    )
     sub = p.add_subparsers(dest="command", parser_class=OneLineParser)
     up = sub.add_parser("upload", help="upload a QGC WPL 110 or .plan mission")
     up.add_argument("file", type=Path)
@@ -47,6 +54,10 @@ def build_parser() -> OneLineParser:
     up.add_argument("--target", default="vehicle", help="vehicle or companion")
     up.add_argument("--sysid", type=int, default=1, help="the vehicle's system id")
     up.add_argument("--timeout", type=float, default=30.0)
+    rp = sub.add_parser("report", help="metrics and figures from a .tlog or ticks.csv")
+    rp.add_argument("log", type=Path)
+    rp.add_argument("--plot", type=Path, help="write the figures as PNG")
+    rp.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     return p
 
 
@@ -57,6 +68,10 @@ def _apply_overrides(cfg: CompanionConfig, args: argparse.Namespace) -> Companio
         s = dataclasses.replace(s, link=args.link)
     if args.output:
         s = dataclasses.replace(s, output=choice(args.output, OUTPUTS, "output"))
+    if args.log_dir is not None:
+        s = dataclasses.replace(s, logs=dataclasses.replace(s.logs, dir=args.log_dir))
+    if args.state_dir is not None:
+        s = dataclasses.replace(s, state_dir=args.state_dir)
     control = cfg.control
     if args.controller:
         control = control.with_controller(choice(args.controller, CONTROLLER_NAMES, "controller"))
@@ -79,7 +94,14 @@ def cmd_service(cfg: CompanionConfig, args: argparse.Namespace) -> int:
 
                 print(_status_line(core), flush=True)  # type: ignore[arg-type]
 
-        return await CompanionService(cfg, on_status=status).run(stop)
+        svc = CompanionService(cfg, on_status=status)
+        if args.inject_stall:
+            at, _, secs = args.inject_stall.partition(":")
+            try:
+                svc.fault_stall = (svc.clock() + float(at), float(secs))
+            except ValueError:
+                raise UsageError("--inject-stall takes AT:SECONDS") from None
+        return await svc.run(stop)
 
     return asyncio.run(go())
 
@@ -112,6 +134,43 @@ def cmd_upload(args: argparse.Namespace) -> int:
     return asyncio.run(go())
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    import json
+
+    from usv_companion.report import report
+
+    if args.plot is not None:
+        from usv_companion.plotting import PlotUnavailable, require_matplotlib
+
+        try:
+            require_matplotlib()
+        except PlotUnavailable as exc:
+            raise UsageError(str(exc)) from None
+    m = report(args.log, args.plot)
+    if args.json:
+        print(json.dumps(m, sort_keys=True))
+    else:
+        for k, v in m.items():
+            print(f"  {k:32s} {'n/a' if v is None else format(v, '.6g')}")
+    return 0
+
+
+def cmd_print_config(cfg: CompanionConfig) -> int:
+    import yaml
+
+    from usv_companion.config.loader import to_mapping
+
+    doc = {
+        "source": cfg.source,
+        "companion": to_mapping(cfg.settings),
+        "vehicle": to_mapping(cfg.vehicle),
+        "control": to_mapping(cfg.control),
+        "thrusters": to_mapping(cfg.thrusters),
+    }
+    print(yaml.safe_dump(doc, sort_keys=False), end="")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     def body() -> int:
         args = build_parser().parse_args(argv)
@@ -121,7 +180,11 @@ def main(argv: list[str] | None = None) -> int:
         )
         if args.command == "upload":
             return cmd_upload(args)
+        if args.command == "report":
+            return cmd_report(args)
         cfg = _apply_overrides(load_companion(args.config), args)
+        if args.print_config:
+            return cmd_print_config(cfg)
         if args.sitl:
             from usv_companion.service.sitl import SitlOptions, run_sitl
 

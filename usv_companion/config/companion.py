@@ -17,6 +17,7 @@ from usv_companion.config.loader import (
 from usv_companion.config.thrusters import ThrusterConfig, thrusters_from_mapping
 from usv_companion.config.vehicle import VehicleParams, load_vehicle
 
+MIN_LOG_BYTES = 4096
 ROVER_MODES = {"MANUAL": 0, "HOLD": 4, "AUTO": 10, "GUIDED": 15}
 OutputKind = Literal["rc_override", "servo", "actuator"]
 StateSource = Literal["odometry", "local_position", "auto"]
@@ -45,6 +46,21 @@ class MissionSettings:
 
 
 @dataclass(frozen=True)
+class LogSettings:
+    dir: str
+    tlog: bool
+    csv: bool
+    max_bytes: int
+    backups: int
+
+    def validate(self) -> None:
+        if self.max_bytes < MIN_LOG_BYTES:
+            raise ConfigError("max_bytes", f"must be >= {MIN_LOG_BYTES}")
+        if self.backups < 0:
+            raise ConfigError("backups", "must be >= 0")
+
+
+@dataclass(frozen=True)
 class CompanionFiles:
     vehicle: str
     control: str
@@ -69,6 +85,8 @@ class CompanionSettings:
     stream_request_period_s: float
     status_period_s: float
     mission: MissionSettings
+    logs: LogSettings
+    state_dir: str
     files: CompanionFiles
 
     def validate(self) -> None:

@@ -54,6 +54,14 @@ STATE_MESSAGES = {
 }
 
 
+TICK_FIELDS = (
+    "t", "sample_t", "dt", "x", "y", "psi", "u", "v", "r", "x_d", "y_d", "u_d", "psi_d",
+    "e_u", "e_psi", "s_u", "s_psi", "K1_u", "K1_psi", "T_port", "T_stbd", "x_e", "y_e",
+    "saturated", "position_error",
+)
+"""One row per engaged control tick: the CSV log, and DEBUG_FLOAT_ARRAY in the tlog."""
+
+
 def statustext(severity: int, text: str) -> Message:
     return mavlink.MAVLink_statustext_message(severity, text[:STATUSTEXT_MAX].encode())
 
@@ -126,6 +134,7 @@ class CompanionCore:
         self.tick_errors = 0
         self._reached_upto = -1.0
         self.events: list[str] = []  # human-readable log of engage/disengage/mission events
+        self.last_record: tuple[float, ...] | None = None  # the latest TICK_FIELDS row
 
     # ------------------------------------------------------------------ helpers
     def _note(self, severity: int, text: str) -> list[Message]:
@@ -391,11 +400,21 @@ class CompanionCore:
                                 o.T_stbd, err)
         out += self.backend.command(o.T_port, o.T_stbd)
         self.commanding = True
+        self.last_record = (
+            t, sample.t, dt, st.x, st.y, FLOAT.wrap(st.psi), st.u, st.v, st.r, p.x, p.y, o.u_d,
+            o.psi_d, o.e_u, o.e_psi, o.s_u, o.s_psi, o.K1_u, o.K1_psi, o.T_port, o.T_stbd,
+            o.x_e, o.y_e, float(o.saturated), err,
+        )
         for seq in traj.reached_between(self._reached_upto, t):
             out += self._reached(seq)
         self._reached_upto = t
         self.t_traj = t
         return out
+
+    def take_record(self) -> tuple[float, ...] | None:
+        """The TICK_FIELDS row of the latest engaged tick, once."""
+        row, self.last_record = self.last_record, None
+        return row
 
     def _reached(self, seq: int) -> list[Message]:
         if self.mission_source == "companion":

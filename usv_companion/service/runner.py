@@ -13,11 +13,14 @@ import asyncio
 import logging
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 from usv_companion.config.companion import CompanionConfig
 from usv_companion.mavlink.codec import Decoder, Encoder, MAVLink_message
 from usv_companion.mavlink.link import Address, Link, parse_link_url
 from usv_companion.service.core import CompanionCore
+from usv_companion.service.logs import TickCsv, TlogWriter
+from usv_companion.service.sdnotify import Notifier
 
 log = logging.getLogger("usv_companion")
 
@@ -54,6 +57,35 @@ class CompanionService:
         self.latencies: list[float] = []  # sample arrival -> command sent, odometry timing
         self._arrival = 0.0
         self.sent_messages = 0
+        self.notifier = Notifier()
+        self._next_watchdog = 0.0
+        self.tlog: TlogWriter | None = None
+        self.csv: TickCsv | None = None
+        self.fault_stall: tuple[float, float] | None = None  # (at, seconds): testing aid
+
+    def _open_logs(self) -> None:
+        lg = self.cfg.settings.logs
+        if not lg.dir:
+            return
+        folder = Path(lg.dir)
+        s = self.cfg.settings
+        if lg.tlog:
+            self.tlog = TlogWriter(folder / "usv-companion.tlog", lg.max_bytes, lg.backups,
+                                   s.sysid, s.compid)
+        if lg.csv:
+            self.csv = TickCsv(folder / "ticks.csv", lg.max_bytes, lg.backups)
+
+    def _close_logs(self) -> None:
+        for f in (self.tlog, self.csv):
+            if f is not None:
+                f.close()
+
+    def _watchdog(self, now: float) -> None:
+        """WATCHDOG=1 at half the configured interval, from the control loop only."""
+        w = self.notifier.watchdog_s
+        if w is not None and now >= self._next_watchdog:
+            self._next_watchdog = now + 0.5 * w
+            self.notifier.watchdog()
 
     # ------------------------------------------------------------------ output
     def send(self, msgs: list[MAVLink_message]) -> None:
@@ -65,6 +97,8 @@ class CompanionService:
                 continue
             self.link.send(data)
             self.sent_messages += 1
+            if self.tlog is not None:
+                self.tlog.frame(data)
 
     # ------------------------------------------------------------------ input
     def _on_datagram(self, data: bytes, addr: Address) -> None:
@@ -73,6 +107,8 @@ class CompanionService:
             dec = self.decoders[addr] = Decoder()
         now = self.clock()
         for msg in dec.decode(data):
+            if self.tlog is not None:
+                self.tlog.frame(bytes(msg.get_msgbuf()))
             try:
                 self.send(self.core.handle(msg, now))
             except Exception:  # noqa: BLE001 - hostile input must not kill the service
@@ -96,6 +132,11 @@ class CompanionService:
 
     # ------------------------------------------------------------------ ticks
     def _safe_tick(self, now: float) -> None:
+        if self.fault_stall is not None and now >= self.fault_stall[0]:
+            at, seconds = self.fault_stall
+            self.fault_stall = None
+            log.warning("fault injection: stalling the control loop for %.1f s", seconds)
+            time.sleep(seconds)  # deliberately blocks the event loop
         try:
             out = self.core.tick(now)
         except Exception:  # noqa: BLE001 - a bug in one tick gives neutral thrust, not a crash
@@ -103,6 +144,13 @@ class CompanionService:
             log.exception("control tick failed; commanding neutral thrust")
             out = self.core.backend.neutral()
         self.send(out)
+        self._watchdog(self.clock())
+        row = self.core.take_record()
+        if row is not None:
+            if self.tlog is not None:
+                self.tlog.tick(row)
+            if self.csv is not None:
+                self.csv.tick(row)
 
     def _fire(self) -> None:
         if self._timer is not None:
@@ -127,8 +175,10 @@ class CompanionService:
 
     # ------------------------------------------------------------------ main
     async def run(self, stop: asyncio.Event) -> int:
+        self._open_logs()
         await self.link.open(self._on_datagram)
         log.info("link %s open", self.link.url)
+        self.notifier.ready()
         self.send(self.core.periodic(self.clock()))
         if self.cfg.settings.timing == "realtime":
             self.deadline = self.clock() + self.period
@@ -140,9 +190,12 @@ class CompanionService:
             housekeeping.cancel()
             if self._timer is not None:
                 self._timer.cancel()
+            self.notifier.stopping()
             self.send(self.core.shutdown())
             await asyncio.sleep(SHUTDOWN_FLUSH_S)
             self.link.close()
+            self._close_logs()
+            self.notifier.close()
         return 0
 
     async def _housekeeping(self, stop: asyncio.Event) -> None:
@@ -156,6 +209,11 @@ class CompanionService:
                 self.send(self.core.periodic(now))
             except Exception:  # noqa: BLE001
                 log.exception("housekeeping failed")
+            if self.cfg.settings.timing == "odometry":
+                self._watchdog(now)  # no timer ticks in this timing; the loop still runs
+            for f in (self.tlog, self.csv):
+                if f is not None:
+                    f.flush()
             if self.on_status is not None and now >= next_status:
                 next_status = now + status_period
                 self.on_status(self.core)

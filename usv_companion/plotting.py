@@ -29,6 +29,34 @@ def require_matplotlib() -> None:
     _pyplot()
 
 
+def _disturbance_panels(a: Any, b: Any, tr: dict[str, np.ndarray]) -> None:
+    t = tr["t"]
+    for k in ("X_wind", "Y_wind", "N_wind"):
+        a.plot(t, tr[k], label=k, lw=0.8)
+    a.set_title("Wind loads, body frame (Fig 3)")
+    a.set_ylabel("N, N m")
+    a.legend(fontsize=7)
+    for k in ("X_wave", "Y_wave", "N_wave"):
+        b.plot(t, tr[k], label=k, lw=0.8)
+    b2 = b.twinx()
+    b2.plot(t, tr["u_c"], "k--", lw=0.8, label="u_c")
+    b2.plot(t, tr["v_c"], "k:", lw=0.8, label="v_c")
+    b2.set_ylabel("current m/s")
+    b.set_title("Wave loads and current (Fig 3)")
+    b.legend(fontsize=7, loc="upper left")
+    b2.legend(fontsize=7, loc="upper right")
+
+
+def _error_panels(a: Any, b: Any, traces: dict[str, dict[str, np.ndarray]]) -> None:
+    for label, tr in traces.items():
+        a.plot(tr["t"], tr["e_u"], lw=0.6, label=f"e_u ({label})")
+        b.plot(tr["t"], tr["e_psi"], lw=0.6, label=f"e_psi ({label})")
+    a.set_title("Surge speed error")
+    b.set_title("Heading error")
+    a.legend(fontsize=7)
+    b.legend(fontsize=7)
+
+
 def plot_traces(traces: dict[str, dict[str, np.ndarray]], path: str | Path, title: str) -> None:
     """One PNG with disturbances, surge, yaw, gains, thrusts and the XY path.
 
@@ -38,22 +66,10 @@ def plot_traces(traces: dict[str, dict[str, np.ndarray]], path: str | Path, titl
     fig, axes = plt.subplots(4, 2, figsize=(13, 14))
     first = next(iter(traces.values()))
     t = first["t"]
-    ax = axes[0, 0]
-    for k in ("X_wind", "Y_wind", "N_wind"):
-        ax.plot(t, first[k], label=k, lw=0.8)
-    ax.set_title("Wind loads, body frame (Fig 3)")
-    ax.set_ylabel("N, N m")
-    ax.legend(fontsize=7)
-    ax = axes[0, 1]
-    for k in ("X_wave", "Y_wave", "N_wave"):
-        ax.plot(t, first[k], label=k, lw=0.8)
-    ax2 = ax.twinx()
-    ax2.plot(t, first["u_c"], "k--", lw=0.8, label="u_c")
-    ax2.plot(t, first["v_c"], "k:", lw=0.8, label="v_c")
-    ax2.set_ylabel("current m/s")
-    ax.set_title("Wave loads and current (Fig 3)")
-    ax.legend(fontsize=7, loc="upper left")
-    ax2.legend(fontsize=7, loc="upper right")
+    if "X_wind" in first:
+        _disturbance_panels(axes[0, 0], axes[0, 1], first)
+    else:  # a flight log has no disturbance truth: show the tracking errors instead
+        _error_panels(axes[0, 0], axes[0, 1], traces)
     ax = axes[1, 0]
     ax.plot(t, first["u_d"], "k--", lw=1, label="u_d")
     for label, tr in traces.items():

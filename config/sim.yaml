@@ -1,0 +1,54 @@
+# `usv-sim serve`: the VTec S-III as a MAVLink vehicle over UDP (SPEC section 9).
+# Every key can be overridden by a command-line option where one exists
+# (`usv-sim serve --help`). Times are seconds, rates hertz.
+sim:
+  identity:
+    sysid: 1                   # MAVLink system id of the simulated autopilot (SPEC 9)
+    compid: 1                  # MAVLink component id (MAV_COMP_ID_AUTOPILOT1)
+  network:
+    listen: 127.0.0.1:14540    # UDP address the vehicle listens on; any number of peers (--listen)
+    gcs: 127.0.0.1:14550       # peer sent to from the start, like SITL's 14550; null for none (--gcs)
+    peer_timeout_s: 10.0       # a peer heard from is dropped after this long silent (wall clock)
+    max_peers: 16              # most UDP peers served at once (the gcs peer included)
+  time:
+    pace: realtime             # realtime | speedup | lockstep (--realtime/--speedup/--lockstep)
+    speedup: 1.0               # simulated seconds per wall second with pace speedup (--speedup)
+    physics_rate_hz: 100.0     # plant steps per simulated second; >= 100 (SPEC 3: dt <= 0.01 s)
+    max_catchup_s: 0.5         # behind the wall clock by more than this: re-anchor, do not sprint
+  lockstep:
+    step_timeout_s: 0.2        # wall time to wait for a complete thruster command set per step
+    idle_after_s: 1.0          # no thruster command for this long (wall): free-run, not lockstep
+    idle_speedup: 1.0          # pace of that free run, simulated seconds per wall second
+  thrust_input:
+    timeout_s: 1.0             # thrusters go neutral this long after their last command
+                               # (simulation time with pace lockstep, wall clock otherwise)
+    pwm_min: 1000              # thruster PWM commands below this are rejected, never applied [us]
+    pwm_max: 2000              # thruster PWM commands above this are rejected [us]; inside, the
+                               # thrusters.yaml table saturates beyond its ends
+  origin:
+    lat: 20.24                 # local NED origin = home, WGS84 degrees (--origin LAT,LON);
+    lon: -103.10               # default: open water on Lake Chapala (Jalisco, MX)
+    alt_m: 1524.0              # MSL altitude of the water surface [m] (GLOBAL_POSITION_INT.alt)
+  initial_mode: MANUAL         # Rover mode at start: MANUAL | HOLD | AUTO | GUIDED (disarmed)
+  disturbances: paper-5.2      # preset of disturbances.yaml: calm, paper-5.1, paper-5.2 (--disturbances)
+  seed: 0                      # seed of the disturbance noise realisation (--seed)
+  vehicle_file: null           # vehicle YAML; null = shipped config/vehicle.yaml (relative: to this file)
+  thrusters_file: null         # thruster table/channels YAML; null = shipped config/thrusters.yaml
+  disturbance_file: null       # disturbance presets YAML; null = shipped config/disturbances.yaml
+  mission:
+    timeout_s: 1.5             # mission protocol item re-request timeout (wall clock)
+    max_retries: 5             # re-requests before an upload is cancelled
+    max_items: 1000            # largest mission accepted (MAV_MISSION_NO_SPACE above)
+    acceptance_radius_m: 2.0   # waypoint reached radius in AUTO when the item's param2 is 0
+  streams:                     # default rates in simulation time [Hz]; 0 = off. Changed at run
+                               # time by MAV_CMD_SET_MESSAGE_INTERVAL (0 there = back to these)
+    HEARTBEAT: 1.0             # mode, armed state (MAV_TYPE_SURFACE_BOAT, Rover custom modes)
+    ODOMETRY: 100.0            # pose and body velocities; in lockstep one physics step per message
+    ATTITUDE: 10.0             # roll = pitch = 0, yaw, yaw rate
+    LOCAL_POSITION_NED: 10.0   # NED position and NED velocities
+    GLOBAL_POSITION_INT: 5.0   # position around the origin, NED velocities in cm/s, heading cdeg
+    GPS_GLOBAL_ORIGIN: 0.2     # the origin
+    HOME_POSITION: 0.2         # home = the origin
+    SYS_STATUS: 1.0            # health, load, error counters
+    SERVO_OUTPUT_RAW: 10.0     # the PWM applied to the thrusters' servo outputs
+    MISSION_CURRENT: 1.0       # current mission item and mission state

@@ -1,0 +1,244 @@
+"""Settings of `usv-sim serve` (`config/sim.yaml`), typed and validated (SPEC 9).
+
+Every error is a `ConfigError` naming its key (`sim.network.listen`, `sim.streams.FOO`, ...).
+Paths in the file are relative to the file's folder; `null` means the shipped file.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Literal
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from usv_companion.cli_util import UsageError
+from usv_companion.config.loader import (
+    ConfigError,
+    config_dir,
+    load_section,
+    load_yaml,
+    require_nonnegative,
+    require_positive,
+)
+from usv_companion.mavlink.link import Address, parse_host_port
+from usv_companion.trajectory.geodesy import MAX_ORIGIN_LAT_DEG
+
+PaceName = Literal["realtime", "speedup", "lockstep"]
+PACE_NAMES: tuple[str, ...] = ("realtime", "speedup", "lockstep")
+ModeName = Literal["MANUAL", "HOLD", "AUTO", "GUIDED"]
+
+SECTION = "sim"
+MAVLINK_ID_MAX = 255
+MIN_PHYSICS_RATE_HZ = 100.0  # SPEC 3: dt <= 0.01 s
+MAX_LONGITUDE_DEG = 180.0
+US_PER_S = 1_000_000
+
+STREAMABLE: dict[str, int] = {
+    "HEARTBEAT": mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+    "ODOMETRY": mavlink.MAVLINK_MSG_ID_ODOMETRY,
+    "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
+    "LOCAL_POSITION_NED": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    "GLOBAL_POSITION_INT": mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    "GPS_GLOBAL_ORIGIN": mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+    "HOME_POSITION": mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+    "SYS_STATUS": mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+    "SERVO_OUTPUT_RAW": mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+    "MISSION_CURRENT": mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
+}
+"""Messages the simulator streams (name -> MAVLink message id)."""
+
+
+def _address(key: str, text: str) -> Address:
+    try:
+        return parse_host_port(text, key)
+    except UsageError as exc:
+        raise ConfigError(key, str(exc)) from None
+
+
+def _require_id(key: str, value: int) -> None:
+    if not 1 <= value <= MAVLINK_ID_MAX:
+        raise ConfigError(key, f"must be 1..{MAVLINK_ID_MAX}, got {value}")
+
+
+@dataclass(frozen=True)
+class Identity:
+    """MAVLink source ids of the simulated autopilot (SPEC 9: 1/1)."""
+
+    sysid: int
+    compid: int
+
+    def validate(self) -> None:
+        _require_id("sysid", self.sysid)
+        _require_id("compid", self.compid)
+
+
+@dataclass(frozen=True)
+class Network:
+    """UDP endpoints: the listen socket and the GCS peer sent to from the start."""
+
+    listen: str
+    gcs: str | None
+    peer_timeout_s: float
+    max_peers: int
+
+    def validate(self) -> None:
+        _address("listen", self.listen)
+        if self.gcs is not None:
+            _address("gcs", self.gcs)
+        require_positive("peer_timeout_s", self.peer_timeout_s)
+        if self.max_peers < 1:
+            raise ConfigError("max_peers", f"must be >= 1, got {self.max_peers}")
+
+    @property
+    def listen_address(self) -> Address:
+        return _address("listen", self.listen)
+
+    @property
+    def gcs_address(self) -> Address | None:
+        return None if self.gcs is None else _address("gcs", self.gcs)
+
+
+@dataclass(frozen=True)
+class Timing:
+    """How simulation time relates to the wall clock."""
+
+    pace: PaceName
+    speedup: float
+    physics_rate_hz: float
+    max_catchup_s: float
+
+    def validate(self) -> None:
+        require_positive("speedup", self.speedup)
+        if not self.physics_rate_hz >= MIN_PHYSICS_RATE_HZ:
+            raise ConfigError(
+                "physics_rate_hz", f"must be >= {MIN_PHYSICS_RATE_HZ:g}, got {self.physics_rate_hz}"
+            )
+        if round(US_PER_S / self.physics_rate_hz) < 1:
+            raise ConfigError("physics_rate_hz", "step shorter than 1 us")
+        require_positive("max_catchup_s", self.max_catchup_s)
+
+    @property
+    def step_us(self) -> int:
+        """Physics step in whole microseconds (timestamps are exact multiples)."""
+        return int(round(US_PER_S / self.physics_rate_hz))
+
+
+@dataclass(frozen=True)
+class Lockstep:
+    """Lockstep pacing (issue 3, item 7)."""
+
+    step_timeout_s: float
+    idle_after_s: float
+    idle_speedup: float
+
+    def validate(self) -> None:
+        for k in ("step_timeout_s", "idle_after_s", "idle_speedup"):
+            require_positive(k, getattr(self, k))
+
+
+@dataclass(frozen=True)
+class ThrustInput:
+    """Acceptance and timeout of thruster commands."""
+
+    timeout_s: float
+    pwm_min: int
+    pwm_max: int
+
+    def validate(self) -> None:
+        require_positive("timeout_s", self.timeout_s)
+        if not 0 < self.pwm_min < self.pwm_max:
+            raise ConfigError("pwm_min", f"need 0 < pwm_min < pwm_max, got {self.pwm_min}")
+
+
+@dataclass(frozen=True)
+class Origin:
+    """WGS84 position of the local NED origin, which is also home."""
+
+    lat: float
+    lon: float
+    alt_m: float
+
+    def validate(self) -> None:
+        if abs(self.lat) > MAX_ORIGIN_LAT_DEG:
+            raise ConfigError("lat", f"must be within +-{MAX_ORIGIN_LAT_DEG} deg, got {self.lat}")
+        if abs(self.lon) > MAX_LONGITUDE_DEG:
+            raise ConfigError("lon", f"must be within +-{MAX_LONGITUDE_DEG:g} deg, got {self.lon}")
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    """Mission protocol server and waypoint acceptance."""
+
+    timeout_s: float
+    max_retries: int
+    max_items: int
+    acceptance_radius_m: float
+
+    def validate(self) -> None:
+        require_positive("timeout_s", self.timeout_s)
+        if self.max_retries < 0:
+            raise ConfigError("max_retries", f"must be >= 0, got {self.max_retries}")
+        if self.max_items < 1:
+            raise ConfigError("max_items", f"must be >= 1, got {self.max_items}")
+        require_positive("acceptance_radius_m", self.acceptance_radius_m)
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """The `sim:` section of `config/sim.yaml`."""
+
+    identity: Identity
+    network: Network
+    time: Timing
+    lockstep: Lockstep
+    thrust_input: ThrustInput
+    origin: Origin
+    initial_mode: ModeName
+    disturbances: str
+    seed: int
+    mission: MissionSettings
+    streams: dict[str, float]
+    vehicle_file: str | None = None
+    thrusters_file: str | None = None
+    disturbance_file: str | None = None
+    base_dir: str = field(default=".", metadata={"internal": True})
+
+    def validate(self) -> None:
+        for name, hz in self.streams.items():
+            if name not in STREAMABLE:
+                known = ", ".join(STREAMABLE)
+                raise ConfigError(f"streams.{name}", f"not a streamed message (known: {known})")
+            require_nonnegative(f"streams.{name}", hz)
+        if not self.disturbances:
+            raise ConfigError("disturbances", "must name a preset")
+
+    def path(self, value: str | None) -> Path | None:
+        """A file named in the settings, resolved against the settings file's folder."""
+        if value is None:
+            return None
+        p = Path(value).expanduser()
+        return p if p.is_absolute() else Path(self.base_dir) / p
+
+    def stream_interval_us(self) -> dict[int, int | None]:
+        """Default interval per streamed message id (None = off)."""
+        out: dict[int, int | None] = {msg_id: None for msg_id in STREAMABLE.values()}
+        for name, hz in self.streams.items():
+            out[STREAMABLE[name]] = int(round(US_PER_S / hz)) if hz > 0 and math.isfinite(hz) else None
+        return out
+
+
+def default_sim_config_path() -> Path:
+    return config_dir() / "sim.yaml"
+
+
+def load_sim_settings(path: str | Path | None = None) -> SimSettings:
+    """Read and validate the `sim:` section (default: the shipped config/sim.yaml)."""
+    p = Path(path) if path is not None else default_sim_config_path()
+    data = load_yaml(p)
+    section = data.get(SECTION)
+    if isinstance(section, dict) and "base_dir" in section:
+        raise ConfigError(f"{SECTION}.base_dir", "unknown key", str(p))
+    settings = load_section(SimSettings, data, SECTION, str(p))
+    return replace(settings, base_dir=str(p.resolve().parent))
