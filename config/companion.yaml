@@ -16,6 +16,8 @@ companion:
   stream_rate_hz: 100.0          # rate asked for ODOMETRY (or LOCAL_POSITION_NED/ATTITUDE)
   stream_request_period_s: 2.0   # repeat SET_MESSAGE_INTERVAL until the state streams
   status_period_s: 1.0           # STATUSTEXT/summary cadence for the console status line
+  param_blend_s: 1.0             # after a parameter change, thrust blends old -> new over this time
+  telemetry_rate_hz: 10.0        # controller internals as NAMED_VALUE_FLOAT; 0 = off
   mission:
     default_speed: 0.5           # m/s for legs before any DO_CHANGE_SPEED
     max_speed: 1.0               # DO_CHANGE_SPEED above this is rejected [m/s]

@@ -209,6 +209,11 @@ class HeldNoise:
 
 
 # --------------------------------------------------------------------------- forces
+_HALF_PI = 0.5 * math.pi
+_WIND_S2_FACTOR = 4.0  # sin(2 gamma)^2 = 4 (u_rw v_rw / V_rw^2)^2
+_WIND_V2_FLOOR = 1e-300  # keeps 0/0 out of s2 when the relative wind is exactly zero
+
+
 class DisturbanceModel:
     """Force formulas and state derivatives of eqs (9)-(20), for one preset.
 
@@ -226,6 +231,7 @@ class DisturbanceModel:
         self.mu_c = c.mu_c
         self.current_scale = c.scale
         self.cb_c, self.sb_c = math.cos(c.beta_c), math.sin(c.beta_c)
+        self.scb_c, self.ssb_c = c.scale * self.cb_c, c.scale * self.sb_c
         self.cb_v, self.sb_v = math.cos(w.beta_wave), math.sin(w.beta_wave)
         self.cb_w, self.sb_w = math.cos(a.beta_wind), math.sin(a.beta_wind)
         self.K_w = w.K_w
@@ -239,31 +245,45 @@ class DisturbanceModel:
         self.cd_head, self.cd_tail, self.CD_t = a.CD_lAF_head, a.CD_lAF_tail, a.CD_t
         self.half_delta = 0.5 * a.delta
         self.cn_slope = a.C_N_slope
+        # Folded constants of eqs (17)-(20), see `wind_load`.
+        self.uw_c, self.uw_s = self.V_w * self.cb_w, self.V_w * self.sb_w
+        self.kX_head = -self.q_factor * self.cd_head * self.A_FW
+        self.kX_tail = -self.q_factor * self.cd_tail * self.A_FW
+        self.kY = -self.q_factor * self.CD_t * self.A_LW
+        self.kN = self.cn_slope * self.L_OA
+        self.den_head = _WIND_S2_FACTOR * self._den_coefficient(self.cd_head)
+        self.den_tail = _WIND_S2_FACTOR * self._den_coefficient(self.cd_tail)
+
+    def _den_coefficient(self, cd_laf: float) -> float:
+        """delta/2 (1 - CD_l / CD_t) with CD_l = CD_lAF A_FW / A_LW (eq 18)."""
+        return self.half_delta * (1.0 - cd_laf * self.area_ratio / self.CD_t)
 
     def current_velocity(self, V_c: Any, cpsi: Any, spsi: Any) -> tuple[Any, Any]:
         """nu_c in the body frame, eq (10) (times the preset's scale)."""
-        Vs = self.current_scale * V_c
-        cb, sb = self.cb_c, self.sb_c
-        return Vs * (cb * cpsi + sb * spsi), Vs * (sb * cpsi - cb * spsi)
+        cb, sb = self.scb_c, self.ssb_c
+        return V_c * (cb * cpsi + sb * spsi), V_c * (sb * cpsi - cb * spsi)
 
     def wind_load(self, u: Any, v: Any, cpsi: Any, spsi: Any) -> tuple[Any, Any, Any]:
-        """tau_wind, eqs (17)-(20), with Fossen's minus sign on C_X (SPEC 4)."""
+        """tau_wind, eqs (17)-(20), with Fossen's minus sign on C_X (SPEC 4).
+
+        With the relative wind (u_rw, v_rw), V_rw^2 = u_rw^2 + v_rw^2 and
+        gamma_rw = -atan2(v_rw, u_rw): cos(gamma) = u_rw / V_rw, sin(gamma) = -v_rw / V_rw,
+        so q cos(gamma) = rho_a/2 V_rw u_rw and sin(2 gamma)^2 = (2 u_rw v_rw / V_rw^2)^2;
+        |gamma_rw| <= pi/2 exactly when u_rw >= 0 (head wind: CD_lAF_head). This is the
+        paper's formula with the trigonometry of gamma folded out (one atan2, for C_N).
+        """
         xp = self.xp
-        u_w = self.V_w * (self.cb_w * cpsi + self.sb_w * spsi)
-        v_w = self.V_w * (self.sb_w * cpsi - self.cb_w * spsi)
-        u_rw = u - u_w
-        v_rw = v - v_w
-        gamma = -xp.atan2(v_rw, u_rw)
-        cg, sg = xp.cos(gamma), xp.sin(gamma)
-        cd_laf = xp.where(xp.abs(gamma) <= 0.5 * math.pi, self.cd_head, self.cd_tail)
-        cd_l = cd_laf * self.area_ratio
-        s2 = 2.0 * sg * cg
-        den = 1.0 - self.half_delta * (1.0 - cd_l / self.CD_t) * s2 * s2
-        C_X = -cd_laf * cg / den
-        C_Y = self.CD_t * sg / den
-        C_N = -self.cn_slope * (gamma - 0.5 * math.pi) * C_Y
-        q = self.q_factor * (u_rw * u_rw + v_rw * v_rw)
-        return q * C_X * self.A_FW, q * C_Y * self.A_LW, q * C_N * self.A_LW * self.L_OA
+        u_rw = u - (self.uw_c * cpsi + self.uw_s * spsi)
+        v_rw = v - (self.uw_s * cpsi - self.uw_c * spsi)
+        V2 = u_rw * u_rw + v_rw * v_rw
+        head = u_rw >= 0.0
+        s2 = u_rw * v_rw / xp.maximum(V2, _WIND_V2_FLOOR)  # -sin(2 gamma) / 2
+        den = 1.0 - xp.where(head, self.den_head, self.den_tail) * (s2 * s2)
+        V_den = xp.sqrt(V2) / den
+        X = xp.where(head, self.kX_head, self.kX_tail) * V_den * u_rw
+        Y = self.kY * V_den * v_rw
+        N = self.kN * (xp.atan2(v_rw, u_rw) + _HALF_PI) * Y  # C_N = -slope (gamma - pi/2) C_Y
+        return X, Y, N
 
     def wave_encounter_frequency(self, u: Any, v: Any, c_rel: Any) -> Any:
         """omega_e of eq (15) with the encounter angle beta_wave - psi (SPEC 4)."""

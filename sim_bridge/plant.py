@@ -62,17 +62,27 @@ class PlantModel:
 
     def __post_init__(self) -> None:
         vp = self.vp
-        self.lin = LinearDampingFactors.from_hull(vp.hull)
+        self.lin = lin = LinearDampingFactors.from_hull(vp.hull)
         det = vp.m22 * vp.m33 - vp.m23 * vp.m32
         # Inverse of M (eq 3): block-diagonal surge, 2x2 sway-yaw block.
         self.i11 = 1.0 / vp.m11
         self.i22, self.i23 = vp.m33 / det, -vp.m23 / det
         self.i32, self.i33 = -vp.m32 / det, vp.m22 / det
+        # Folded coefficients of eqs (4)-(5); (N,) arrays when a campaign perturbs vp.
+        self.c_vv = lin.k_Yv + vp.Y_vv  # Y_v + Y_v|v| |v_r| = (k_Yv + Y_v|v|) |v_r|
+        self.c_a13v = 2.0 * vp.Y_vdot  # C_A a13 = 2 Y_vdot v_r + (Y_rdot + N_vdot) r
+        self.c_a13r = vp.Y_rdot + vp.N_vdot
+        self.c_a23 = -vp.X_udot  # C_A a23 = -X_udot u_r
 
     def derivative(
         self, z: Sequence[Any], tau_u: Any, tau_r: Any, w: Sequence[Any]
     ) -> tuple[Any, ...]:
-        """dz/dt for state z, thrust (tau_u, tau_r) and held noise w (eq 6-20)."""
+        """dz/dt for state z, thrust (tau_u, tau_r) and held noise w (eq 6-20).
+
+        F = tau + tau_wind + tau_wave - C_RB(nu) nu - C_A(nu_r) nu_r - D(nu_r) nu_r, with
+        C_RB nu = (-m v r, m u r, 0) and C_A nu_r = (a13 r, a23 r, -a13 u_r - a23 v_r)
+        (eq 4, x_G = y_G = 0), then nudot = M^-1 F (eq 8).
+        """
         xp, vp, lin, d = self.xp, self.vp, self.lin, self.dist
         _x, _y, psi, u, v, r, V_c, x_F1, x_F2, x_N1, x_N2, d_F, d_N = z
         w_c, w_F1, w_F2, w_N1, w_N2 = w
@@ -83,20 +93,21 @@ class PlantModel:
             u_r, v_r = u - u_c, v - v_c
         else:
             u_r, v_r = u, v
-        # Damping D(nu_r) nu_r (eq 5, SPEC 2)
+        # Damping -D(nu_r) nu_r (eq 5, SPEC 2): coefficient sums of each velocity
         au, av, ar = xp.abs(u_r), xp.abs(v_r), xp.abs(r)
         U_r = xp.sqrt(u_r * u_r + v_r * v_r)
         X_u, X_uu = surge_damping_coefficients(vp.surge_damping, au, xp)
-        Y_v, Y_r, N_v, N_r = lin.k_Yv * av, lin.k_Yr * U_r, lin.k_Nv * U_r, lin.k_Nr * U_r
-        D_u = -(X_u + X_uu * au) * u_r
-        D_v = -(Y_v + vp.Y_vv * av + vp.Y_vr * ar) * v_r - (Y_r + vp.Y_rv * av + vp.Y_rr * ar) * r
-        D_r = -(N_v + vp.N_vv * av + vp.N_vr * ar) * v_r - (N_r + vp.N_rv * av + vp.N_rr * ar) * r
-        # Coriolis (eq 4); C_RB yaw entry m v u - m u v is identically 0
-        crb_u, crb_v, _ = coriolis_rigid_body(vp.m, u, v, r)
-        ca_u, ca_v, ca_r = coriolis_added_mass(vp, u_r, v_r, r)
-        F_u = tau_u - crb_u - ca_u - D_u
-        F_v = -crb_v - ca_v - D_v
-        F_r = tau_r - ca_r - D_r
+        d_vv = self.c_vv * av + vp.Y_vr * ar  # Y_v + Y_v|v| |v_r| + Y_v|r| |r|
+        d_vr = lin.k_Yr * U_r + vp.Y_rv * av + vp.Y_rr * ar  # Y_r + Y_r|v| |v_r| + Y_r|r| |r|
+        d_rv = lin.k_Nv * U_r + vp.N_vv * av + vp.N_vr * ar  # N_v + N_v|v| |v_r| + N_v|r| |r|
+        d_rr = lin.k_Nr * U_r + vp.N_rv * av + vp.N_rr * ar  # N_r + N_r|v| |v_r| + N_r|r| |r|
+        # Coriolis (eq 4)
+        mr = vp.m * r
+        a13 = self.c_a13v * v_r + self.c_a13r * r
+        a23 = self.c_a23 * u_r
+        F_u = tau_u + mr * v - a13 * r + (X_u + X_uu * au) * u_r
+        F_v = d_vv * v_r + d_vr * r - mr * u - a23 * r
+        F_r = tau_r + a13 * u_r + a23 * v_r + d_rv * v_r + d_rr * r
         if d.wind_on:
             Xw, Yw, Nw = d.wind_load(u, v, cpsi, spsi)
             F_u, F_v, F_r = F_u + Xw, F_v + Yw, F_r + Nw
@@ -104,13 +115,13 @@ class PlantModel:
             c_rel, s_rel = d.wave_relative_angle(cpsi, spsi)
             omega_e = d.wave_encounter_frequency(u, v, c_rel)
             we2, damp = omega_e * omega_e, d.two_lambda * omega_e
-            dx_F2 = -we2 * x_F1 - damp * x_F2 + d.K_w * w_F1
-            dx_N2 = -we2 * x_N1 - damp * x_N2 + d.K_w * w_N1
+            dx_F2 = d.K_w * w_F1 - (we2 * x_F1 + damp * x_F2)
+            dx_N2 = d.K_w * w_N1 - (we2 * x_N1 + damp * x_N2)
             Xv, Yv, Nv = d.wave_load(x_F2, x_N2, d_F, d_N, c_rel, s_rel)
             F_u, F_v, F_r = F_u + Xv, F_v + Yv, F_r + Nv
         else:
             dx_F2 = dx_N2 = 0.0 * x_F2
-        dV_c = -d.mu_c * V_c + w_c
+        dV_c = w_c - d.mu_c * V_c
         return (
             u * cpsi - v * spsi,
             u * spsi + v * cpsi,

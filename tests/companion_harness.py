@@ -28,9 +28,10 @@ DT = 0.01
 
 class Harness:
     def __init__(self, seed: int = 0, preset: str = "paper-5.2", output: str = "rc_override",
-                 timing: str = "odometry") -> None:
+                 timing: str = "odometry", state_dir: str = "") -> None:
         cfg = load_companion()
-        cfg = replace(cfg, settings=replace(cfg.settings, output=output, timing=timing))
+        cfg = replace(cfg, settings=replace(cfg.settings, output=output, timing=timing,
+                                            state_dir=state_dir))
         self.cfg = cfg
         self.core = CompanionCore(cfg, 0.0)
         self.plant = Plant(cfg.vehicle, load_disturbances(preset), seed)
@@ -101,6 +102,10 @@ class Harness:
             int(round(self.plant.t * 1e6)), mavlink.MAV_FRAME_LOCAL_NED,
             mavlink.MAV_FRAME_BODY_FRD, z[0], z[1], 0.0, q, z[3], z[4], 0.0, 0.0, 0.0, z[5],
             [nan] * 21, [nan] * 21)
+
+    def gcs(self, msg) -> list:
+        """A message from a ground station (255/190); the core's replies."""
+        return self.deliver(self.gcs_enc, msg)
 
     def upload_to_companion(self, items) -> int:
         client = MissionClient(255, 190, 1, 191)

@@ -68,6 +68,17 @@ class ControlPipeline:
         self.d_psi.reset()
         self.d_u.reset()
 
+    def adopt_state(self, other: ControlPipeline) -> None:
+        """Continue from `other`'s filter and (same controller type) controller state.
+
+        Used when parameters change mid-run; the caller blends the two outputs."""
+        self.unwrap.value = other.unwrap.value
+        for mine, theirs in ((self.d_psi, other.d_psi), (self.d_u, other.d_u)):
+            mine.z1, mine.z2 = theirs.z1, theirs.z2
+        if type(self.controller) is type(other.controller):
+            for k in getattr(other.controller, "STATE", ()):
+                setattr(self.controller, k, getattr(other.controller, k))
+
     def _finish(self, dt: float, ref: Reference, s: BoatState, x_e: Any, y_e: Any) -> TickOutput:
         c = self.controller.step(dt, ref, Measurement(s.u, s.v, s.r, s.psi))
         th = self.allocator.allocate(c.tau_u, c.tau_r)

@@ -1,16 +1,150 @@
-"""`usv-sim serve` arguments (the MAVLink vehicle); implemented in sim_bridge.vehicle."""
+"""`usv-sim serve`: the simulated VTec S-III as a MAVLink vehicle over UDP (SPEC 9, issue 3).
+
+Defaults come from `config/sim.yaml` (or `--config`); options override them. Bad options
+or configuration print one line naming the option or key and exit with code 2;
+SIGINT/SIGTERM stop it cleanly (exit 0).
+"""
 
 from __future__ import annotations
 
+import argparse
+import asyncio
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
 from typing import Any
+
+from usv_companion.cli_util import UsageError, choice
+from usv_companion.config.loader import ConfigError
+
+PROG = "usv-sim serve"
+NO_GCS = "none"
 
 
 def add_serve_parser(sub: Any) -> None:
-    p = sub.add_parser("serve", help="run the simulated boat as a MAVLink vehicle over UDP")
-    p.set_defaults(func=_not_yet)
+    p = sub.add_parser(
+        "serve",
+        help="run the simulated boat as a MAVLink vehicle over UDP",
+        description=__doc__,
+    )
+    p.add_argument("--config", type=Path, help="settings YAML (default: config/sim.yaml)")
+    p.add_argument("--listen", metavar="HOST:PORT", help="UDP address to listen on")
+    p.add_argument(
+        "--gcs", metavar="HOST:PORT", help=f"peer to send to from the start ('{NO_GCS}': none)"
+    )
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--realtime", action="store_true", help="physics on the wall clock")
+    pace.add_argument("--speedup", type=float, metavar="X", help="X simulated s per wall s")
+    pace.add_argument(
+        "--lockstep", action="store_true", help="one physics step per ODOMETRY and command set"
+    )
+    p.add_argument("--seed", type=int, help="disturbance noise seed")
+    p.add_argument("--disturbances", metavar="PRESET", help="disturbance preset name")
+    p.add_argument("--origin", metavar="LAT,LON", help="local NED origin / home, degrees")
+    p.set_defaults(func=cmd_serve)
 
 
-def _not_yet(args: Any) -> int:
-    from usv_companion.cli_util import UsageError
+def _parse_origin(text: str) -> tuple[float, float]:
+    from sim_bridge.vehicle.config import MAX_LONGITUDE_DEG
+    from usv_companion.trajectory.geodesy import MAX_ORIGIN_LAT_DEG
 
-    raise UsageError("serve is not implemented yet")
+    parts = text.split(",")
+    try:
+        lat, lon = (float(x) for x in parts)
+    except ValueError:
+        raise UsageError(f"bad --origin {text!r}: expected LAT,LON in degrees") from None
+    if not (math.isfinite(lat) and math.isfinite(lon)):
+        raise UsageError(f"bad --origin {text!r}: must be finite")
+    if abs(lat) > MAX_ORIGIN_LAT_DEG or abs(lon) > MAX_LONGITUDE_DEG:
+        raise UsageError(f"bad --origin {text!r}: latitude/longitude out of range")
+    return lat, lon
+
+
+def apply_overrides(settings: Any, args: argparse.Namespace) -> Any:
+    """The settings with the command-line options applied (validated like the file)."""
+    from usv_companion.mavlink.link import parse_host_port
+
+    net, timing = settings.network, settings.time
+    if args.listen is not None:
+        parse_host_port(args.listen, "--listen")
+        net = replace(net, listen=args.listen)
+    if args.gcs is not None:
+        if args.gcs.lower() == NO_GCS:
+            net = replace(net, gcs=None)
+        else:
+            parse_host_port(args.gcs, "--gcs")
+            net = replace(net, gcs=args.gcs)
+    if args.realtime:
+        timing = replace(timing, pace="realtime")
+    elif args.speedup is not None:
+        if not (math.isfinite(args.speedup) and args.speedup > 0):
+            raise UsageError(f"--speedup must be > 0, got {args.speedup}")
+        timing = replace(timing, pace="speedup", speedup=args.speedup)
+    elif args.lockstep:
+        timing = replace(timing, pace="lockstep")
+    out = replace(settings, network=net, time=timing)
+    if args.seed is not None:
+        out = replace(out, seed=args.seed)
+    if args.disturbances is not None:
+        out = replace(out, disturbances=args.disturbances)
+    if args.origin is not None:
+        lat, lon = _parse_origin(args.origin)
+        out = replace(out, origin=replace(out.origin, lat=lat, lon=lon))
+    return out
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from sim_bridge.disturbances import load_disturbances, preset_names
+    from sim_bridge.vehicle.config import load_sim_settings
+    from sim_bridge.vehicle.server import serve
+    from sim_bridge.vehicle.vehicle import SimVehicle
+    from usv_companion.config.thrusters import load_thrusters
+    from usv_companion.config.vehicle import load_vehicle
+
+    settings = apply_overrides(load_sim_settings(args.config), args)
+    dist_file = settings.path(settings.disturbance_file)
+    known = preset_names(dist_file)
+    if args.disturbances is not None:
+        choice(settings.disturbances, known, "disturbance preset")
+    elif settings.disturbances not in known:
+        raise ConfigError(
+            "sim.disturbances",
+            f"unknown preset {settings.disturbances!r} (known: {', '.join(known)})",
+        )
+    vp = load_vehicle(settings.path(settings.vehicle_file))
+    thrusters = load_thrusters(settings.path(settings.thrusters_file))
+    dist = load_disturbances(settings.disturbances, dist_file)
+    vehicle = SimVehicle(
+        settings, vp, dist, thrusters, sim_clock=settings.time.pace == "lockstep"
+    )
+    started = time.monotonic()
+
+    def announce(bound: tuple[str, int]) -> None:
+        gcs = settings.network.gcs or "none"
+        t = settings.time
+        pace = f"speedup {t.speedup:g}" if t.pace == "speedup" else t.pace
+        print(
+            f"{PROG}: {vp.name} sysid {vehicle.sysid} compid {vehicle.compid} listening on "
+            f"udp {bound[0]}:{bound[1]}, gcs {gcs}, {pace}, disturbances "
+            f"{settings.disturbances}, seed {settings.seed}",
+            flush=True,
+        )
+
+    try:
+        server = asyncio.run(serve(settings, vehicle, announce))
+    except OSError as exc:
+        raise UsageError(
+            f"cannot listen on {settings.network.listen}: {exc.strerror or exc}"
+        ) from None
+    wall = time.monotonic() - started
+    st = server.stats
+    print(
+        f"{PROG}: stopped at t = {vehicle.t:.2f} s after {wall:.1f} s wall "
+        f"({st.datagrams} datagrams in, {st.malformed} malformed, "
+        f"{st.lockstep_timeouts} lockstep timeouts)",
+        flush=True,
+    )
+    sys.stdout.flush()
+    return 0

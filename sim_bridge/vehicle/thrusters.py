@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from usv_companion.config.thrusters import ACTUATORS_PER_SET, SERVO_MAX, ThrusterConfig
+from usv_companion.config.thrusters import SERVO_MAX, ThrusterConfig
 from usv_companion.mavlink.thrust_table import ThrustMap
 
 PORT, STBD = 0, 1
@@ -168,5 +168,3 @@ class ThrusterInputs:
         self.stats.actuator_accepted += 1
         return ACCEPTED
 
-
-assert ACTUATORS_PER_SET == 6  # DO_SET_ACTUATOR carries param1..param6

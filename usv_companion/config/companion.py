@@ -84,6 +84,8 @@ class CompanionSettings:
     stream_rate_hz: float
     stream_request_period_s: float
     status_period_s: float
+    param_blend_s: float
+    telemetry_rate_hz: float
     mission: MissionSettings
     logs: LogSettings
     state_dir: str
@@ -104,8 +106,10 @@ class CompanionSettings:
             raise ConfigError("engage_mode", f"must be one of {', '.join(ROVER_MODES)}")
         for k in ("control_rate_hz", "odometry_timeout_s", "heartbeat_timeout_s",
                   "max_tick_dt_s", "stream_rate_hz", "stream_request_period_s",
-                  "status_period_s"):
+                  "status_period_s", "param_blend_s"):
             require_positive(k, getattr(self, k))
+        if self.telemetry_rate_hz < 0:
+            raise ConfigError("telemetry_rate_hz", "must be >= 0")
 
     @property
     def engage_custom_mode(self) -> int:

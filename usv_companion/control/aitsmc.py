@@ -25,6 +25,7 @@ class Aitsmc:
     """
 
     name = "aitsmc"
+    STATE = ("e_I_u", "e_I_psi", "K1_u", "K1_psi", "engaged")
 
     def __init__(self, gains: AitsmcGains, vp: VehicleParams, xp: Namespace) -> None:
         self.gu, self.gp = gains.surge, gains.heading

@@ -20,6 +20,7 @@ class Asmc:
     """ASMC surge and heading controller; the integral of e_u restarts at 0 on reset."""
 
     name = "asmc"
+    STATE = ("int_e_u", "K1_u", "K1_psi", "engaged")
 
     def __init__(
         self, gains: AsmcGains, adaptive: AitsmcGains, vp: VehicleParams, xp: Namespace

@@ -124,7 +124,11 @@ class NumpyNamespace:
 
     @staticmethod
     def pack(components: Sequence[Any]) -> np.ndarray:
-        return np.stack(np.broadcast_arrays(*components))
+        """Stack components into a (k, N) array (broadcasting scalars if there are any)."""
+        try:
+            return np.array(components, dtype=float)  # all (N,): one C-level copy
+        except ValueError:
+            return np.stack(np.broadcast_arrays(*components))
 
     @staticmethod
     def axpy(a: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:

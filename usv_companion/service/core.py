@@ -18,11 +18,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion.config.companion import ROVER_MODES, CompanionConfig
+from usv_companion.config.loader import ConfigError
 from usv_companion.core.xp import FLOAT
 from usv_companion.mavlink.mission_items import MissionItem
 from usv_companion.mavlink.mission_protocol import (
@@ -32,10 +34,13 @@ from usv_companion.mavlink.mission_protocol import (
     MissionRejection,
     MissionServer,
 )
+from usv_companion.mavlink.param_protocol import ParamServer
 from usv_companion.metrics import MetricsAccumulator
 from usv_companion.pipeline import ControlPipeline, TickOutput
 from usv_companion.service.outputs import make_backend
+from usv_companion.service.persist import read_yaml_state, write_yaml_state
 from usv_companion.service.state_input import StateInput, StateSample
+from usv_companion.service.tunables import TunableState, get_value, tunables, with_value
 from usv_companion.trajectory.from_mission import (
     MissionRejected,
     MissionTrajectory,
@@ -48,6 +53,7 @@ STATUSTEXT_MAX = 50
 US_PER_S = 1e6
 DEGE7 = 1e7
 MAX_LAT, MAX_LON = 90.0, 180.0
+PARAM_STATE_FILE = "params.yaml"
 STATE_MESSAGES = {
     "odometry": (mavlink.MAVLINK_MSG_ID_ODOMETRY,),
     "local_position": (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE),
@@ -135,6 +141,64 @@ class CompanionCore:
         self._reached_upto = -1.0
         self.events: list[str] = []  # human-readable log of engage/disengage/mission events
         self.last_record: tuple[float, ...] | None = None  # the latest TICK_FIELDS row
+        # Parameters (issue 5): generated from the configuration, persisted in state_dir
+        self.tun = TunableState(cfg.control, s)
+        self.tunables = {t.name: t for t in tunables(self.tun)}
+        self.params = ParamServer(
+            s.sysid, s.compid, list(self.tunables),
+            get=lambda n: get_value(self.tun, self.tunables[n]),
+            set_=self._set_param,
+            is_int=lambda n: self.tunables[n].is_int,
+        )
+        # Bumpless retuning: the thrust the boat had when parameters changed, minus what
+        # the retuned pipeline commands, decays linearly to zero over param_blend_s.
+        self.bump_pending = False
+        self.bump_offset = (0.0, 0.0)
+        self.bump_t0 = 0.0
+        self.param_file = Path(s.state_dir) / PARAM_STATE_FILE if s.state_dir else None
+        self._restore_params()
+
+    # ------------------------------------------------------------------ parameters
+    def _restore_params(self) -> None:
+        if self.param_file is None:
+            return
+        for name, value in read_yaml_state(self.param_file).items():
+            t = self.tunables.get(str(name))
+            if t is None or not isinstance(value, (int, float)):
+                self.events.append(f"ignored stored parameter {name!r}")
+                continue
+            try:
+                self.tun = with_value(self.tun, t, float(value))
+            except ConfigError as exc:
+                self.events.append(f"ignored stored parameter: {exc}")
+        self._apply_tuning(blend=False)
+
+    def _set_param(self, name: str, value: float) -> str | None:
+        t = self.tunables[name]
+        try:
+            new = with_value(self.tun, t, value)
+        except ConfigError as exc:
+            return exc.detail
+        if get_value(new, t) == get_value(self.tun, t):
+            return None
+        self.tun = new
+        self._apply_tuning(blend=True)
+        if self.param_file is not None:
+            stored = read_yaml_state(self.param_file)
+            stored[name] = get_value(new, t)
+            write_yaml_state(self.param_file, stored)
+        self.events.append(f"parameter {name} = {get_value(new, t):g}")
+        return None
+
+    def _apply_tuning(self, blend: bool) -> None:
+        """Install the tuned configuration; a running session blends old -> new thrust."""
+        self.s = self.tun.settings
+        old = self.pipeline
+        new = ControlPipeline(self.tun.control, self.cfg.vehicle, FLOAT)
+        new.adopt_state(old)
+        self.pipeline = new
+        if blend and self.engaged:
+            self.bump_pending = True
 
     # ------------------------------------------------------------------ helpers
     def _note(self, severity: int, text: str) -> list[Message]:
@@ -210,6 +274,8 @@ class CompanionCore:
             out += self.server.handle(msg, now)
             out += self._server_events()
             return out
+        if kind.startswith("PARAM_"):
+            return out + self.params.handle(msg)
         if kind == "COMMAND_LONG" and msg.target_component == self.s.compid:
             return out + self._on_command(msg, now)
         return out
@@ -339,6 +405,7 @@ class CompanionCore:
             self.mission, self.mission_source = (), ""
             return self._note(mavlink.MAV_SEVERITY_ERROR, f"mission unusable: {exc.message}")
         self.pipeline.reset()
+        self.bump_pending, self.bump_offset = False, (0.0, 0.0)
         self.session = self.engaged = True
         self.t0 = self.sample.t
         self.t_traj = 0.0
@@ -366,6 +433,7 @@ class CompanionCore:
                 return out
         elif not self.engaged:  # resuming after a failsafe: restart the controller, s = 0
             self.pipeline.reset()
+            self.bump_pending, self.bump_offset = False, (0.0, 0.0)
             self.engaged = True
             self.failsafe = None
             self.last_tick_t = None
@@ -391,6 +459,7 @@ class CompanionCore:
             return self._complete()
         p = traj.sample(t)
         o = self.pipeline.step_trajectory(dt, p, st)
+        o = self._bumpless(o, sample.t)
         self.last_out = o
         ex, ey = st.x - p.x, st.y - p.y
         err = math.sqrt(ex * ex + ey * ey)
@@ -410,6 +479,23 @@ class CompanionCore:
         self._reached_upto = t
         self.t_traj = t
         return out
+
+    def _bumpless(self, o: TickOutput, t: float) -> TickOutput:
+        """Keep thrust continuous across a parameter change (decaying offset)."""
+        if self.bump_pending and self.last_out is not None:
+            self.bump_pending = False
+            self.bump_offset = (self.last_out.T_port - o.T_port, self.last_out.T_stbd - o.T_stbd)
+            self.bump_t0 = t
+        if self.bump_offset == (0.0, 0.0):
+            return o
+        k = 1.0 - (t - self.bump_t0) / self.s.param_blend_s
+        if k <= 0.0:
+            self.bump_offset = (0.0, 0.0)
+            return o
+        vp = self.cfg.vehicle
+        port = min(max(o.T_port + k * self.bump_offset[0], vp.thrust_min), vp.thrust_max)
+        stbd = min(max(o.T_stbd + k * self.bump_offset[1], vp.thrust_min), vp.thrust_max)
+        return o._replace(T_port=port, T_stbd=stbd)
 
     def take_record(self) -> tuple[float, ...] | None:
         """The TICK_FIELDS row of the latest engaged tick, once."""

@@ -1,0 +1,723 @@
+"""`SimVehicle`: the VTec S-III as a MAVLink autopilot, without I/O (SPEC 9, issue 3).
+
+Messages and explicit times in, messages out; the physics step is explicit (`step`).
+The owner (`sim_bridge.vehicle.server`) does the sockets, the routing and the pacing.
+
+* Identity: sysid/compid from `config/sim.yaml` (1/1), HEARTBEAT as ArduPilot Rover
+  (MAV_TYPE_SURFACE_BOAT, MAV_AUTOPILOT_ARDUPILOTMEGA, custom modes MANUAL 0, HOLD 4,
+  AUTO 10, GUIDED 15; base_mode as Rover's GCS_MAVLINK_Rover::base_mode).
+* Physics: `sim_bridge.plant.Plant` (the headless runner's model, SPEC 3-4), thrust from
+  the applied PWM through the thrust table (SPEC 9) and `Allocator.forces` (eq 6).
+* Thrusters (see `thrusters.py`) are neutral when disarmed, in HOLD, or when a thruster's
+  last command is older than `thrust_input.timeout_s` on the *command clock*: simulation
+  time in lockstep (`sim_clock=True`, deterministic), the wall clock otherwise.
+* Commands: every COMMAND_LONG / COMMAND_INT addressed to us (our ids, or 0) gets exactly
+  one COMMAND_ACK (ACCEPTED, DENIED for invalid parameters, FAILED when valid but not
+  possible now, UNSUPPORTED for unknown commands).
+* Missions: `MissionServer` (the companion's sans-I/O state machine) stores them; the sim
+  does not fly them, but in AUTO it reports MISSION_ITEM_REACHED when the boat comes within
+  the acceptance radius of the current NAV_WAYPOINT (other items: when they become current).
+* Telemetry: streams on simulation time (`streams.py`), timestamps are simulation time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import NamedTuple
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sim_bridge.disturbances import DisturbanceParams
+from sim_bridge.plant import Plant
+from sim_bridge.vehicle.config import STREAMABLE, US_PER_S, SimSettings
+from sim_bridge.vehicle.streams import INTERVAL_DISABLED, StreamTable
+from sim_bridge.vehicle.thrusters import PORT, STBD, ThrusterInputs
+from usv_companion.config.thrusters import ACTUATORS_PER_SET, SERVO_MAX, ThrusterConfig
+from usv_companion.config.vehicle import VehicleParams
+from usv_companion.control.allocation import Allocator
+from usv_companion.core.xp import FLOAT
+from usv_companion.mavlink.mission_items import GLOBAL_FRAMES, LOCAL_FRAMES, MissionItem
+from usv_companion.mavlink.mission_protocol import (
+    MissionAccepted,
+    MissionCleared,
+    MissionRejection,
+    MissionServer,
+)
+from usv_companion.trajectory.geodesy import geodetic_to_ned, ned_to_geodetic
+
+Message = mavlink.MAVLink_message
+
+
+class RoverMode(IntEnum):
+    """ArduPilot Rover custom modes used here (SPEC 9)."""
+
+    MANUAL = 0
+    HOLD = 4
+    AUTO = 10
+    GUIDED = 15
+
+
+class Out(NamedTuple):
+    """A message to send; `requester_only`: only to the peer the request came from."""
+
+    msg: Message
+    requester_only: bool = False
+
+
+@dataclass
+class VehicleStats:
+    """Counters shown in SYS_STATUS (errors_comm and errors_count1..3, see `_sys_status`)."""
+
+    commands: int = 0
+    commands_unsupported: int = 0
+    comm_errors: int = 0  # malformed datagrams (set by the owner)
+    lockstep_timeouts: int = 0  # set by the owner
+    unroutable: int = 0  # set by the owner
+
+
+# MAVLink constants and units
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+DENIED = mavlink.MAV_RESULT_DENIED
+FAILED = mavlink.MAV_RESULT_FAILED
+UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+BROADCAST = 0
+DEG_E7 = 1e7
+MM_PER_M = 1000.0
+CM_PER_M = 100.0
+CDEG_PER_TURN = 36000
+US_PER_MS = 1000
+UINT16_MAX = 0xFFFF
+UINT32_WRAP = 1 << 32
+INT16_MAX = 0x7FFF
+INT32_MAX = 0x7FFFFFFF
+COMMAND_INT_SCALE = 1e7  # DO_SET_ACTUATOR param5/6 in COMMAND_INT (common.xml)
+FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force
+ODOMETRY_QUALITY_BEST = 100  # ODOMETRY.quality [%]: this is the simulator's truth
+ESTIMATOR_TYPE = mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT
+"""ODOMETRY.estimator_type: MAVLink has no "simulation" estimator; this is the autopilot's."""
+UNKNOWN_COVARIANCE = [math.nan] + [0.0] * 20
+"""ODOMETRY covariances: NaN first element = unknown (common.xml)."""
+IDENTITY_QUATERNION = [1.0, 0.0, 0.0, 0.0]
+SENSORS = (
+    mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    | mavlink.MAV_SYS_STATUS_AHRS
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+)
+CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
+SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
+"""AUTOPILOT_VERSION.flight_sw_version: major<<24 | minor<<16 | patch<<8 | type (0.1.0 dev)."""
+RESPONSE_TARGET_BROADCAST = 2  # REQUEST_MESSAGE param7
+RESPONSE_TARGETS = (0, 1, RESPONSE_TARGET_BROADCAST)
+MISSION_MODE_IN_MISSION = 1  # MISSION_CURRENT.mission_mode
+MISSION_MODE_SUSPENDED = 2
+STATUSTEXT_MAX = 50
+MSG_ID_AUTOPILOT_VERSION = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+MSG_ID_MESSAGE_INTERVAL = mavlink.MAVLINK_MSG_ID_MESSAGE_INTERVAL
+MSG_ID_ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
+MISSION_MESSAGES = frozenset(
+    {
+        "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
+        "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_CLEAR_ALL",
+        "MISSION_SET_CURRENT",
+    }
+)
+MAV_FRAMES = frozenset(mavlink.enums["MAV_FRAME"]) - {mavlink.MAV_FRAME_ENUM_END}
+MAV_CMDS = frozenset(mavlink.enums["MAV_CMD"]) - {mavlink.MAV_CMD_ENUM_END}
+LOCAL_XY_SCALE = 1e4
+"""MISSION_ITEM_INT x/y in local frames: metres * 1e4 (see mission_items)."""
+MAVLINK_VERSION_FIELD = 3  # HEARTBEAT.mavlink_version (uint8_t_mavlink_version)
+BASE_MODE_MAX = 0xFF
+ROVER_MODES = frozenset(m.value for m in RoverMode)
+MAX_LAT_E7 = 90 * 10**7
+MAX_LON_E7 = 180 * 10**7
+
+Params = tuple[float, float, float, float, float, float, float]
+CommandHandler = Callable[[Params, bool, Message, float], tuple[int, list[Out]]]
+
+
+def _is_int(x: float) -> bool:
+    return math.isfinite(x) and x == int(x)
+
+
+def validate_mission(items: list[MissionItem]) -> MissionRejection | None:
+    """Well-formed items only (the sim is the store, it does not fly them)."""
+    for it in items:
+        if it.frame not in MAV_FRAMES:
+            return MissionRejection(mavlink.MAV_MISSION_UNSUPPORTED_FRAME, "bad frame", it.seq)
+        if it.command not in MAV_CMDS:
+            return MissionRejection(mavlink.MAV_MISSION_UNSUPPORTED, "unknown command", it.seq)
+        for k, p in enumerate((it.param1, it.param2, it.param3, it.param4)):
+            if math.isinf(p):  # NaN is allowed: "use the default" in many commands
+                return MissionRejection(
+                    mavlink.MAV_MISSION_INVALID_PARAM1 + k, f"param{k + 1} infinite", it.seq
+                )
+        if it.frame in GLOBAL_FRAMES:
+            if not -MAX_LAT_E7 <= it.x <= MAX_LAT_E7:
+                return MissionRejection(mavlink.MAV_MISSION_INVALID_PARAM5_X, "latitude", it.seq)
+            if not -MAX_LON_E7 <= it.y <= MAX_LON_E7:
+                return MissionRejection(mavlink.MAV_MISSION_INVALID_PARAM6_Y, "longitude", it.seq)
+        if math.isinf(it.z):
+            return MissionRejection(mavlink.MAV_MISSION_INVALID_PARAM7, "z infinite", it.seq)
+    return None
+
+
+class SimVehicle:
+    """Sans-I/O simulated autopilot: `handle(msg, wall_now)`, `step(wall_now)`, `poll`."""
+
+    def __init__(
+        self,
+        settings: SimSettings,
+        vp: VehicleParams,
+        dist: DisturbanceParams,
+        thrusters: ThrusterConfig,
+        *,
+        sim_clock: bool,
+    ) -> None:
+        """`sim_clock`: measure the thruster timeout on simulation time (lockstep)."""
+        self.settings = settings
+        self.sysid = settings.identity.sysid
+        self.compid = settings.identity.compid
+        self.origin = (settings.origin.lat, settings.origin.lon)
+        self.origin_alt_mm = int(round(settings.origin.alt_m * MM_PER_M))
+        self.sim_clock = sim_clock
+        self.step_us = settings.time.step_us
+        self.dt = self.step_us / US_PER_S
+        self.plant = Plant(vp, dist, settings.seed, FLOAT)
+        self.alloc = Allocator(vp, FLOAT)
+        ti = settings.thrust_input
+        self.inputs = ThrusterInputs(thrusters, ti.pwm_min, ti.pwm_max, ti.timeout_s)
+        self.servo_numbers = (thrusters.port.servo, thrusters.stbd.servo)
+        ms = settings.mission
+        self.mission = MissionServer(
+            self.sysid, self.compid, validate=validate_mission, timeout_s=ms.timeout_s,
+            max_retries=ms.max_retries, max_items=ms.max_items,
+        )
+        self.acceptance_radius_m = ms.acceptance_radius_m
+        self._waypoints: list[tuple[float, float, float] | None] = []
+        self.mission_started = False
+        self.mission_complete = False
+        self.streams = StreamTable(settings.stream_interval_us(), order=(MSG_ID_ODOMETRY,))
+        self.k = 0
+        self.armed = False
+        self.mode = RoverMode[settings.initial_mode]
+        self.applied_pwm = (self.inputs.neutral, self.inputs.neutral)
+        self.last_thrust_command_wall = -math.inf
+        self.odometry_in_last_step = False
+        self.load_permille = 0
+        self.stats = VehicleStats()
+        self._builders: dict[int, Callable[[], Message]] = {
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
+            MSG_ID_ODOMETRY: self._odometry,
+            mavlink.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
+            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position,
+            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position,
+            mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self._gps_origin,
+            mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
+            mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
+            mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
+            mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: self.mission.mission_current_message,
+            MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+        }
+        assert set(STREAMABLE.values()) <= set(self._builders)
+        self._handlers: dict[str, Callable[[Message, float], list[Out]]] = {
+            "COMMAND_LONG": self._on_command,
+            "COMMAND_INT": self._on_command,
+            "RC_CHANNELS_OVERRIDE": self._on_rc_override,
+            "SET_MODE": self._on_set_mode,
+        }
+        for name in MISSION_MESSAGES:
+            self._handlers[name] = self._on_mission
+        self._commands: dict[int, CommandHandler] = {
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
+            mavlink.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
+            mavlink.MAV_CMD_MISSION_START: self._cmd_mission_start,
+            mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: self._cmd_set_mission_current,
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_message_interval,
+            mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_message_interval,
+            mavlink.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_capabilities,
+            mavlink.MAV_CMD_GET_HOME_POSITION: self._cmd_get_home,
+            mavlink.MAV_CMD_DO_SET_SERVO: self._cmd_set_servo,
+            mavlink.MAV_CMD_DO_SET_ACTUATOR: self._cmd_set_actuator,
+        }
+        self._sync_mission_state()
+
+    # ----------------------------------------------------------------- state
+
+    @property
+    def t(self) -> float:
+        """Simulation time [s]."""
+        return self.k * self.dt
+
+    @property
+    def t_us(self) -> int:
+        """Simulation time [us] (exact: whole steps of whole microseconds)."""
+        return self.k * self.step_us
+
+    @property
+    def thrusters_enabled(self) -> bool:
+        return self.armed and self.mode != RoverMode.HOLD
+
+    @property
+    def command_set_complete(self) -> bool:
+        """Both thrusters commanded since `begin_lockstep_wait` (issue 3 item 7)."""
+        return self.inputs.complete
+
+    def begin_lockstep_wait(self) -> None:
+        """Start waiting for a fresh complete thruster command set."""
+        self.inputs.begin_cycle()
+
+    def _command_clock(self, wall_now: float) -> float:
+        return self.t if self.sim_clock else wall_now
+
+    # ----------------------------------------------------------------- time
+
+    def start(self) -> list[Message]:
+        """Telemetry at t = 0 (all streams are due)."""
+        return self._telemetry()
+
+    def step(self, wall_now: float) -> list[Message]:
+        """Advance the physics one step (thrust held, SPEC 3); return the telemetry due."""
+        pwm = self.inputs.output_pwm(self._command_clock(wall_now), self.thrusters_enabled)
+        self.applied_pwm = pwm
+        tau_u, tau_r = self.alloc.forces(*self.inputs.thrusts(pwm))
+        self.plant.step(self.dt, tau_u, tau_r)
+        self.k += 1
+        out: list[Message] = []
+        if self.mode == RoverMode.AUTO and self.mission.items and not self.mission_complete:
+            out += self._advance_mission()
+        out += self._telemetry()
+        return out
+
+    def _telemetry(self) -> list[Message]:
+        ids = self.streams.due(self.t_us)
+        self.odometry_in_last_step = bool(ids) and ids[0] == MSG_ID_ODOMETRY
+        b = self._builders
+        return [b[i]() for i in ids]
+
+    def poll(self, wall_now: float) -> list[Out]:
+        """Mission protocol timeouts (call a few times a second)."""
+        out = self.mission.poll(wall_now)
+        self._mission_events()
+        return [Out(m) for m in out]
+
+    # ----------------------------------------------------------------- input
+
+    def handle(self, msg: Message, wall_now: float) -> list[Out]:
+        """Process one message routed to us; returns what to send."""
+        h = self._handlers.get(msg.get_type())
+        return h(msg, wall_now) if h is not None else []
+
+    def _for_me(self, msg: Message) -> bool:
+        ts = msg.target_system  # type: ignore[attr-defined]
+        tc = msg.target_component  # type: ignore[attr-defined]
+        return ts in (self.sysid, BROADCAST) and tc in (self.compid, BROADCAST)
+
+    def _on_rc_override(self, msg: Message, wall_now: float) -> list[Out]:
+        if self._for_me(msg) and self.inputs.rc_override(msg, self._command_clock(wall_now)):
+            self.last_thrust_command_wall = wall_now
+        return []
+
+    def _on_set_mode(self, msg: Message, wall_now: float) -> list[Out]:
+        """SET_MODE (superseded by DO_SET_MODE). Acked like ArduPilot does: a COMMAND_ACK
+        whose command field is the SET_MODE message id (11); not a MAV_CMD, GCSs ignore it."""
+        if msg.target_system not in (self.sysid, BROADCAST):  # type: ignore[attr-defined]
+            return []
+        result, out = self._set_mode(float(msg.base_mode), float(msg.custom_mode))  # type: ignore[attr-defined]
+        return [self._ack(msg, mavlink.MAVLINK_MSG_ID_SET_MODE, result), *out]
+
+    def _on_mission(self, msg: Message, wall_now: float) -> list[Out]:
+        out = self.mission.handle(msg, wall_now)
+        self._mission_events()
+        return [Out(m) for m in out]
+
+    def _on_command(self, msg: Message, wall_now: float) -> list[Out]:
+        if not self._for_me(msg):
+            return []
+        is_int = msg.get_type() == "COMMAND_INT"
+        m = msg
+        if is_int:
+            params: Params = (
+                m.param1, m.param2, m.param3, m.param4,  # type: ignore[attr-defined]
+                float(m.x), float(m.y), m.z,  # type: ignore[attr-defined]
+            )
+        else:
+            params = (
+                m.param1, m.param2, m.param3, m.param4,  # type: ignore[attr-defined]
+                m.param5, m.param6, m.param7,  # type: ignore[attr-defined]
+            )
+        self.stats.commands += 1
+        command = int(m.command)  # type: ignore[attr-defined]
+        handler = self._commands.get(command)
+        if handler is None:
+            self.stats.commands_unsupported += 1
+            return [self._ack(msg, command, UNSUPPORTED)]
+        result, extra = handler(params, is_int, msg, wall_now)
+        return [self._ack(msg, command, result), *extra]
+
+    def _ack(self, msg: Message, command: int, result: int) -> Out:
+        return Out(
+            mavlink.MAVLink_command_ack_message(
+                command=command, result=result, progress=0, result_param2=0,
+                target_system=msg.get_srcSystem(), target_component=msg.get_srcComponent(),
+            )
+        )
+
+    # ----------------------------------------------------------------- commands
+
+    def _cmd_arm(self, p: Params, is_int: bool, msg: Message, wall_now: float) -> tuple[int, list[Out]]:
+        arm = p[0]
+        if arm not in (0.0, 1.0) or not (p[1] in (0.0, FORCE_ARM_MAGIC) or math.isnan(p[1])):
+            return DENIED, []
+        want = arm == 1.0
+        if want == self.armed:
+            return ACCEPTED, []
+        self.armed = want
+        if want:
+            self.inputs.reset()  # a command sent while disarmed never drives the boat
+        return ACCEPTED, [Out(self._statustext("Arming motors" if want else "Disarming motors"))]
+
+    def _cmd_set_mode(self, p: Params, is_int: bool, msg: Message, wall_now: float) -> tuple[int, list[Out]]:
+        return self._set_mode(p[0], p[1])
+
+    def _set_mode(self, base_mode: float, custom_mode: float) -> tuple[int, list[Out]]:
+        """Only custom modes (as ArduPilot); the SAFETY_ARMED bit is ignored (use ARM_DISARM)."""
+        if not _is_int(base_mode) or not 0 <= base_mode <= BASE_MODE_MAX:
+            return DENIED, []
+        if not int(base_mode) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return DENIED, []
+        if not _is_int(custom_mode) or int(custom_mode) not in ROVER_MODES:
+            return DENIED, []
+        mode = RoverMode(int(custom_mode))
+        if mode == RoverMode.AUTO and not self.mission.items:
+            return FAILED, [Out(self._statustext("AUTO needs a mission"))]
+        return ACCEPTED, self._enter_mode(mode)
+
+    def _enter_mode(self, mode: RoverMode) -> list[Out]:
+        if mode == self.mode:
+            return []
+        self.mode = mode
+        if mode == RoverMode.AUTO:
+            self.mission_started = True
+        self._sync_mission_state()
+        return [Out(self._statustext(f"Mode {mode.name}"))]
+
+    def _cmd_mission_start(self, p: Params, is_int: bool, msg: Message, wall_now: float) -> tuple[int, list[Out]]:
+        """param1 first item (made current); param2 last item is not used (nothing is flown)."""
+        n = len(self.mission.items)
+        first, last = p[0], p[1]
+        if not _is_int(first) or first < 0 or not math.isfinite(last):
+            return DENIED, []
+        if n == 0:
+            return FAILED, []
+        if first >= n:
+            return DENIED, []
+        out = [Out(m) for m in self.mission.set_current(int(first))]
+        self.mission_complete = False
+        out += self._enter_mode(RoverMode.AUTO)
+        self.mission_started = True
+        self._sync_mission_state()
+        self._mission_events()
+        return ACCEPTED, out
+
+    def _cmd_set_mission_current(
+        self, p: Params, is_int: bool, msg: Message, wall_now: float
+    ) -> tuple[int, list[Out]]:
+        """param1 seq (-1: keep), param2 reset (0/1); FAILED when out of range (common.xml)."""
+        seq, reset = p[0], p[1]
+        if not _is_int(seq) or seq < -1 or reset not in (0.0, 1.0):
+            return DENIED, []
+        n = len(self.mission.items)
+        if seq >= n or (seq == -1 and n == 0):
+            return FAILED, []
+        if seq >= 0:
+            out = [Out(m) for m in self.mission.set_current(int(seq))]
+            self.mission_complete = False
+        else:
+            out = [Out(self.mission.mission_current_message())]
+        if reset == 1.0:
+            self.mission_complete = False
+        self._sync_mission_state()
+        self._mission_events()
+        return ACCEPTED, out
+
+    def _cmd_set_message_interval(
+        self, p: Params, is_int: bool, msg: Message, wall_now: float
+    ) -> tuple[int, list[Out]]:
+        msg_id, interval = p[0], p[1]
+        if not _is_int(msg_id) or not self.streams.knows(int(msg_id)):
+            return DENIED, []
+        if not math.isfinite(interval) or interval < INTERVAL_DISABLED:
+            return DENIED, []
+        self.streams.set_interval(int(msg_id), int(round(interval)), self.t_us)
+        return ACCEPTED, []
+
+    def _interval_message(self, msg_id: float) -> Message:
+        mid = int(msg_id) if _is_int(msg_id) else -1
+        return mavlink.MAVLink_message_interval_message(
+            message_id=max(mid, 0) & UINT16_MAX, interval_us=self.streams.message_interval(mid)
+        )
+
+    def _cmd_get_message_interval(
+        self, p: Params, is_int: bool, msg: Message, wall_now: float
+    ) -> tuple[int, list[Out]]:
+        if not _is_int(p[0]) or p[0] < 0:
+            return DENIED, []
+        return ACCEPTED, [Out(self._interval_message(p[0]), requester_only=True)]
+
+    def _cmd_request_message(
+        self, p: Params, is_int: bool, msg: Message, wall_now: float
+    ) -> tuple[int, list[Out]]:
+        """One instance of a message (after the ACK). param7: 0/1 requester, 2 broadcast
+        (NaN is read as 0, the default)."""
+        msg_id, target = p[0], (0.0 if math.isnan(p[6]) else p[6])
+        if not _is_int(msg_id) or target not in RESPONSE_TARGETS:
+            return DENIED, []
+        only_requester = target != RESPONSE_TARGET_BROADCAST
+        if int(msg_id) == MSG_ID_MESSAGE_INTERVAL:
+            if not _is_int(p[1]) or p[1] < 0:
+                return DENIED, []
+            return ACCEPTED, [Out(self._interval_message(p[1]), only_requester)]
+        builder = self._builders.get(int(msg_id))
+        if builder is None:
+            return DENIED, []
+        return ACCEPTED, [Out(builder(), only_requester)]
+
+    def _cmd_request_capabilities(
+        self, p: Params, is_int: bool, msg: Message, wall_now: float
+    ) -> tuple[int, list[Out]]:
+        return ACCEPTED, [Out(self._autopilot_version(), requester_only=True)]
+
+    def _cmd_get_home(self, p: Params, is_int: bool, msg: Message, wall_now: float) -> tuple[int, list[Out]]:
+        return ACCEPTED, [Out(self._home_position(), requester_only=True)]
+
+    def _cmd_set_servo(self, p: Params, is_int: bool, msg: Message, wall_now: float) -> tuple[int, list[Out]]:
+        result = self.inputs.set_servo(p[0], p[1], self._command_clock(wall_now))
+        if result == ACCEPTED and int(p[0]) in self.servo_numbers:
+            self.last_thrust_command_wall = wall_now
+        return result, []
+
+    def _cmd_set_actuator(
+        self, p: Params, is_int: bool, msg: Message, wall_now: float
+    ) -> tuple[int, list[Out]]:
+        values = list(p[:ACTUATORS_PER_SET])
+        if is_int:  # COMMAND_INT: param5/6 scaled by 1e7, INT32_MAX = ignore (common.xml)
+            for i in (4, 5):
+                values[i] = math.nan if values[i] == INT32_MAX else values[i] / COMMAND_INT_SCALE
+        result = self.inputs.set_actuators(values, p[6], self._command_clock(wall_now))
+        if result == ACCEPTED and p[6] == 0:
+            self.last_thrust_command_wall = wall_now
+        return result, []
+
+    # ----------------------------------------------------------------- missions
+
+    def _mission_events(self) -> None:
+        for ev in self.mission.pop_events():
+            if isinstance(ev, MissionAccepted):
+                self._waypoints = [self._waypoint(it) for it in ev.items]
+                self.mission_started = self.mode == RoverMode.AUTO
+                self.mission_complete = False
+                self._sync_mission_state()
+            elif isinstance(ev, MissionCleared):
+                self._waypoints = []
+                self.mission_started = self.mission_complete = False
+                if self.mode == RoverMode.AUTO:
+                    self.mode = RoverMode.HOLD  # AUTO without a mission: hold
+                self._sync_mission_state()
+
+    def _waypoint(self, it: MissionItem) -> tuple[float, float, float] | None:
+        """(north, east, radius) of a NAV_WAYPOINT in a positional frame, else None."""
+        if it.command != mavlink.MAV_CMD_NAV_WAYPOINT:
+            return None
+        radius = it.param2 if math.isfinite(it.param2) and it.param2 > 0 else None
+        radius = radius or self.acceptance_radius_m
+        if it.frame in GLOBAL_FRAMES:
+            n, e = geodetic_to_ned(it.x / DEG_E7, it.y / DEG_E7, self.origin)
+            return float(n), float(e), radius
+        if it.frame in LOCAL_FRAMES:
+            return it.x / LOCAL_XY_SCALE, it.y / LOCAL_XY_SCALE, radius
+        return None
+
+    def _advance_mission(self) -> list[Message]:
+        """MISSION_ITEM_REACHED for the current item(s) the boat has reached (AUTO)."""
+        out: list[Message] = []
+        items = self.mission.items
+        x, y = self.plant.z[0], self.plant.z[1]
+        for _ in range(len(items)):
+            seq = self.mission.current_seq
+            wp = self._waypoints[seq] if seq < len(self._waypoints) else None
+            if wp is not None and (x - wp[0]) ** 2 + (y - wp[1]) ** 2 > wp[2] ** 2:
+                break
+            out += self.mission.item_reached(seq)
+            if seq == len(items) - 1:
+                self.mission_complete = True
+                self._sync_mission_state()
+                break
+        self._mission_events()
+        return out
+
+    def _sync_mission_state(self) -> None:
+        if self.mission_complete:
+            state = mavlink.MISSION_STATE_COMPLETE
+        elif self.mode == RoverMode.AUTO:
+            state = mavlink.MISSION_STATE_ACTIVE
+        elif self.mission_started:
+            state = mavlink.MISSION_STATE_PAUSED
+        else:
+            state = mavlink.MISSION_STATE_NOT_STARTED
+        in_mission = self.mode == RoverMode.AUTO
+        self.mission.set_execution_state(
+            state, MISSION_MODE_IN_MISSION if in_mission else MISSION_MODE_SUSPENDED
+        )
+
+    # ----------------------------------------------------------------- telemetry
+
+    def heartbeat(self) -> Message:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.mode == RoverMode.MANUAL:
+            base |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if self.mode in (RoverMode.AUTO, RoverMode.GUIDED):
+            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        return mavlink.MAVLink_heartbeat_message(
+            type=mavlink.MAV_TYPE_SURFACE_BOAT,
+            autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode=base,
+            custom_mode=int(self.mode),
+            system_status=mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY,
+            mavlink_version=MAVLINK_VERSION_FIELD,
+        )
+
+    def _ned_velocity(self) -> tuple[float, float]:
+        z = self.plant.z
+        psi, u, v = z[2], z[3], z[4]
+        c, s = math.cos(psi), math.sin(psi)
+        return u * c - v * s, u * s + v * c
+
+    def _time_boot_ms(self) -> int:
+        return (self.t_us // US_PER_MS) % UINT32_WRAP
+
+    def _odometry(self) -> Message:
+        """ODOMETRY: LOCAL_NED pose, BODY_FRD twist (u, v, r), q from yaw (SPEC 1, 9)."""
+        x, y, psi, u, v, r = self.plant.z[:6]
+        half = 0.5 * psi
+        return mavlink.MAVLink_odometry_message(
+            time_usec=self.t_us,
+            frame_id=mavlink.MAV_FRAME_LOCAL_NED,
+            child_frame_id=mavlink.MAV_FRAME_BODY_FRD,
+            x=x, y=y, z=0.0,
+            q=[math.cos(half), 0.0, 0.0, math.sin(half)],
+            vx=u, vy=v, vz=0.0,
+            rollspeed=0.0, pitchspeed=0.0, yawspeed=r,
+            pose_covariance=UNKNOWN_COVARIANCE,
+            velocity_covariance=UNKNOWN_COVARIANCE,
+            reset_counter=0,
+            estimator_type=ESTIMATOR_TYPE,
+            quality=ODOMETRY_QUALITY_BEST,
+        )
+
+    def _attitude(self) -> Message:
+        z = self.plant.z
+        return mavlink.MAVLink_attitude_message(
+            time_boot_ms=self._time_boot_ms(), roll=0.0, pitch=0.0, yaw=z[2],
+            rollspeed=0.0, pitchspeed=0.0, yawspeed=z[5],
+        )
+
+    def _local_position(self) -> Message:
+        vn, ve = self._ned_velocity()
+        z = self.plant.z
+        return mavlink.MAVLink_local_position_ned_message(
+            time_boot_ms=self._time_boot_ms(), x=z[0], y=z[1], z=0.0, vx=vn, vy=ve, vz=0.0
+        )
+
+    def _global_position(self) -> Message:
+        z = self.plant.z
+        lat, lon = ned_to_geodetic(z[0], z[1], self.origin)
+        vn, ve = self._ned_velocity()
+        hdg = int(round(math.degrees(z[2]) * CM_PER_M)) % CDEG_PER_TURN
+
+        def cms(v: float) -> int:
+            return max(-INT16_MAX, min(INT16_MAX, int(round(v * CM_PER_M))))
+
+        return mavlink.MAVLink_global_position_int_message(
+            time_boot_ms=self._time_boot_ms(),
+            lat=int(round(lat * DEG_E7)), lon=int(round(lon * DEG_E7)),
+            alt=self.origin_alt_mm, relative_alt=0,
+            vx=cms(vn), vy=cms(ve), vz=0, hdg=hdg,
+        )
+
+    def _origin_e7(self) -> tuple[int, int]:
+        return int(round(self.origin[0] * DEG_E7)), int(round(self.origin[1] * DEG_E7))
+
+    def _gps_origin(self) -> Message:
+        lat, lon = self._origin_e7()
+        return mavlink.MAVLink_gps_global_origin_message(
+            latitude=lat, longitude=lon, altitude=self.origin_alt_mm, time_usec=self.t_us
+        )
+
+    def _home_position(self) -> Message:
+        """Home is the origin (local 0, 0, 0), heading north."""
+        lat, lon = self._origin_e7()
+        return mavlink.MAVLink_home_position_message(
+            latitude=lat, longitude=lon, altitude=self.origin_alt_mm, x=0.0, y=0.0, z=0.0,
+            q=IDENTITY_QUATERNION, approach_x=0.0, approach_y=0.0, approach_z=0.0,
+            time_usec=self.t_us,
+        )
+
+    def _sys_status(self) -> Message:
+        """errors_comm: malformed datagrams; errors_count1: rejected thruster commands;
+        errors_count2: lockstep step timeouts; errors_count3: unroutable messages."""
+        enabled = SENSORS if self.armed else SENSORS & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        st = self.stats
+
+        def u16(n: int) -> int:
+            return min(n, UINT16_MAX)
+
+        return mavlink.MAVLink_sys_status_message(
+            onboard_control_sensors_present=SENSORS,
+            onboard_control_sensors_enabled=enabled,
+            onboard_control_sensors_health=SENSORS,
+            load=u16(self.load_permille),
+            voltage_battery=UINT16_MAX, current_battery=-1, battery_remaining=-1,
+            drop_rate_comm=0, errors_comm=u16(st.comm_errors),
+            errors_count1=u16(self.inputs.stats.rejected),
+            errors_count2=u16(st.lockstep_timeouts), errors_count3=u16(st.unroutable),
+            errors_count4=0,
+            onboard_control_sensors_present_extended=0,
+            onboard_control_sensors_enabled_extended=0,
+            onboard_control_sensors_health_extended=0,
+        )
+
+    def _servo_output_raw(self) -> Message:
+        """The PWM actually applied, on the configured servo numbers (0 = unused output)."""
+        servos = [0] * SERVO_MAX
+        for n, pwm in self.inputs.other_servos.items():
+            servos[n - 1] = pwm
+        servos[self.servo_numbers[PORT] - 1] = self.applied_pwm[PORT]
+        servos[self.servo_numbers[STBD] - 1] = self.applied_pwm[STBD]
+        fields = {f"servo{i + 1}_raw": v for i, v in enumerate(servos)}
+        return mavlink.MAVLink_servo_output_raw_message(
+            time_usec=self.t_us % UINT32_WRAP, port=0, **fields
+        )
+
+    def _autopilot_version(self) -> Message:
+        zeros8 = [0] * 8
+        return mavlink.MAVLink_autopilot_version_message(
+            capabilities=CAPABILITIES, flight_sw_version=SW_VERSION, middleware_sw_version=0,
+            os_sw_version=0, board_version=0, flight_custom_version=zeros8,
+            middleware_custom_version=zeros8, os_custom_version=zeros8, vendor_id=0,
+            product_id=0, uid=0,
+        )
+
+    def _statustext(self, text: str) -> Message:
+        data = text.encode("ascii", errors="replace")[:STATUSTEXT_MAX]
+        return mavlink.MAVLink_statustext_message(severity=mavlink.MAV_SEVERITY_INFO, text=data)
+

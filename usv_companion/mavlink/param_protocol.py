@@ -1,0 +1,90 @@
+"""Sans-I/O MAVLink parameter protocol server (https://mavlink.io/en/services/parameter.html).
+
+PARAM_REQUEST_LIST -> one PARAM_VALUE per parameter; PARAM_REQUEST_READ (by id, or by
+index when param_index >= 0) -> PARAM_VALUE; PARAM_SET -> the owner's setter decides;
+accepted or refused, the reply is PARAM_VALUE with the value now in force (so a ground
+station sees a refused value snap back), a refusal also explains itself in a STATUSTEXT.
+Values use the C-cast encoding (integers travel as their float value), as ArduPilot does.
+Unknown names or indices are ignored, as the protocol specifies.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+Message = mavlink.MAVLink_message
+PARAM_ID_LEN = 16
+STATUSTEXT_MAX = 50
+
+
+def _name(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return str(raw).split("\0", 1)[0]
+
+
+class ParamServer:
+    """Answers the parameter protocol for one component.
+
+    `get(name) -> float`, `set(name, value) -> error message or None`, `is_int(name)`.
+    """
+
+    def __init__(
+        self,
+        sysid: int,
+        compid: int,
+        names: Sequence[str],
+        get: Callable[[str], float],
+        set_: Callable[[str, float], str | None],
+        is_int: Callable[[str], bool],
+    ) -> None:
+        for n in names:
+            if len(n) > PARAM_ID_LEN:
+                raise ValueError(f"parameter name {n!r} longer than {PARAM_ID_LEN}")
+        self.sysid, self.compid = sysid, compid
+        self.names = list(names)
+        self.index = {n: i for i, n in enumerate(self.names)}
+        self.get, self.set, self.is_int = get, set_, is_int
+        self.refused = 0
+
+    def _addressed(self, msg: Message) -> bool:
+        return msg.target_system == self.sysid and msg.target_component in (0, self.compid)
+
+    def value_message(self, name: str) -> Message:
+        ptype = mavlink.MAV_PARAM_TYPE_INT32 if self.is_int(name) else mavlink.MAV_PARAM_TYPE_REAL32
+        return mavlink.MAVLink_param_value_message(
+            name.encode(), float(self.get(name)), ptype, len(self.names), self.index[name]
+        )
+
+    def handle(self, msg: Message) -> list[Message]:
+        kind = msg.get_type()
+        if kind not in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            return []
+        if not self._addressed(msg):
+            return []
+        if kind == "PARAM_REQUEST_LIST":
+            return [self.value_message(n) for n in self.names]
+        if kind == "PARAM_REQUEST_READ":
+            if msg.param_index >= 0:
+                if msg.param_index >= len(self.names):
+                    return []
+                return [self.value_message(self.names[msg.param_index])]
+            name = _name(msg.param_id)
+            return [self.value_message(name)] if name in self.index else []
+        name = _name(msg.param_id)
+        if name not in self.index:
+            return []
+        value = float(msg.param_value)
+        error = "not finite" if not math.isfinite(value) else self.set(name, value)
+        out: list[Message] = []
+        if error is not None:
+            self.refused += 1
+            text = f"{name} refused: {error}"[:STATUSTEXT_MAX]
+            sev = mavlink.MAV_SEVERITY_WARNING
+            out.append(mavlink.MAVLink_statustext_message(sev, text.encode()))
+        out.insert(0, self.value_message(name))
+        return out
