@@ -131,3 +131,17 @@ def test_reengaging_restarts_with_zero_sliding_variable():
     o = h.core.last_out
     assert abs(o.s_u) < 1e-9 and abs(o.s_psi) < 1e-9
     assert math.isfinite(o.T_port)
+
+
+def test_controller_telemetry_streams_while_engaged():
+    h = engaged_harness(preset="calm")
+    h.run(5.0)
+    nvf = [m for m in h.sent if m.get_type() == "NAMED_VALUE_FLOAT"]
+    names = {m.name for m in nvf}
+    assert names == {"e_u", "e_psi", "s_u", "s_psi", "K1_u", "K1_psi", "u_d", "psi_d",
+                     "x_e", "y_e", "T_port", "T_stbd"}
+    per_name = len(nvf) / len(names)
+    rate = h.cfg.settings.telemetry_rate_hz
+    assert 0.5 * rate * 4.0 <= per_name <= 1.2 * rate * 5.0  # ~10 Hz over the engaged part
+    texts = [m.text for m in h.sent if m.get_type() == "STATUSTEXT"]
+    assert any(t.startswith("engaged") for t in texts)

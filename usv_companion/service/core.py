@@ -54,6 +54,12 @@ US_PER_S = 1e6
 DEGE7 = 1e7
 MAX_LAT, MAX_LON = 90.0, 180.0
 PARAM_STATE_FILE = "params.yaml"
+MS_PER_S = 1000.0
+TELEMETRY_FIELDS = (
+    "e_u", "e_psi", "s_u", "s_psi", "K1_u", "K1_psi", "u_d", "psi_d", "x_e", "y_e",
+    "T_port", "T_stbd",
+)
+"""Controller internals streamed as NAMED_VALUE_FLOAT (names <= 10 characters)."""
 STATE_MESSAGES = {
     "odometry": (mavlink.MAVLINK_MSG_ID_ODOMETRY,),
     "local_position": (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE),
@@ -120,6 +126,8 @@ class CompanionCore:
         self._new_sample = False
         self.last_stream_request = -math.inf
         self.last_heartbeat_sent = -math.inf
+        self.last_telemetry = -math.inf
+        self.t_boot = now
         # Mission and session
         self.mission: tuple[MissionItem, ...] = ()
         self.mission_source = ""
@@ -534,6 +542,7 @@ class CompanionCore:
                     mavlink.MAV_STATE_ACTIVE, 3,
                 )
             )
+        out += self._telemetry(now)
         fresh = self.sample_wall is not None and now - self.sample_wall < self.s.odometry_timeout_s
         if self.last_heartbeat is not None and not fresh:
             if now - self.last_stream_request >= self.s.stream_request_period_s:
@@ -552,6 +561,20 @@ class CompanionCore:
         if self.completed and (not self.armed or self.custom_mode != self.s.engage_custom_mode):
             self.completed = False  # a new engagement may run the mission again
         return out
+
+    def _telemetry(self, now: float) -> list[Message]:
+        rate = self.s.telemetry_rate_hz
+        if rate <= 0 or not self.engaged or self.last_out is None:
+            return []
+        if now - self.last_telemetry < 1.0 / rate:
+            return []
+        self.last_telemetry = now
+        ms = int((now - self.t_boot) * MS_PER_S) & 0xFFFFFFFF
+        o = self.last_out
+        return [
+            mavlink.MAVLink_named_value_float_message(ms, k.encode(), float(getattr(o, k)))
+            for k in TELEMETRY_FIELDS
+        ]
 
     def _stream_requests(self) -> list[Message]:
         interval_us = US_PER_S / self.s.stream_rate_hz

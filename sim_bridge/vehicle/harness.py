@@ -1,0 +1,172 @@
+"""Run `usv-sim serve` as a subprocess and talk to it with pymavlink (tests and tools).
+
+`SimProcess` starts the real command on free ports (`--listen 127.0.0.1:0`, the bound port
+is read from its start line), and always stops it (SIGTERM, then SIGKILL). `MavPeer` wraps
+a pymavlink UDP connection with bounded waits. Nothing here is used by the simulator.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import select
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil picks the v2 dialect from this
+from pymavlink import mavutil  # noqa: E402
+
+DIALECT = "ardupilotmega"
+START_TIMEOUT_S = 15.0
+STOP_TIMEOUT_S = 5.0
+LISTEN_RE = re.compile(r"listening on udp (?P<host>[^\s:]+):(?P<port>\d+)")
+GCS_IDS = (255, 190)  # MAVLink GCS convention: sysid 255, MAV_COMP_ID_MISSIONPLANNER
+COMPANION_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER (SPEC 9)
+POLL_S = 0.05
+
+
+class SimProcess:
+    """`usv-sim serve ARGS...` in a subprocess; a context manager that always cleans up."""
+
+    def __init__(self, args: Sequence[str] = (), cwd: str | Path | None = None) -> None:
+        self.args = list(args)
+        self.cwd = cwd
+        self.proc: subprocess.Popen[str] | None = None
+        self.start_line = ""
+        self.port = 0
+        self.returncode: int | None = None
+        self.output = ""
+
+    def start(self) -> SimProcess:
+        cmd = [sys.executable, "-m", "sim_bridge.cli", "serve", "--listen", "127.0.0.1:0", *self.args]
+        self.proc = subprocess.Popen(
+            cmd, cwd=self.cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        assert self.proc.stdout is not None
+        ready, _, _ = select.select([self.proc.stdout], [], [], START_TIMEOUT_S)
+        line = self.proc.stdout.readline() if ready else ""
+        m = LISTEN_RE.search(line)
+        if m is None:
+            self.stop()
+            raise RuntimeError(f"usv-sim serve did not start: {line!r} {self.output!r}")
+        self.start_line = line.strip()
+        self.port = int(m.group("port"))
+        return self
+
+    @property
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self, sig: int = signal.SIGTERM) -> int | None:
+        """Signal it, wait, kill if needed; returns the exit code."""
+        p = self.proc
+        if p is None:
+            return self.returncode
+        if p.poll() is None:
+            p.send_signal(sig)
+            try:
+                out, err = p.communicate(timeout=STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                out, err = p.communicate()
+        else:
+            out, err = p.communicate()
+        self.output = (out or "") + (err or "")
+        self.returncode = p.returncode
+        self.proc = None
+        return self.returncode
+
+    def __enter__(self) -> SimProcess:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+class MavPeer:
+    """A pymavlink UDP peer with bounded waits."""
+
+    def __init__(self, url: str, sysid: int, compid: int) -> None:
+        self.conn: Any = mavutil.mavlink_connection(
+            url, source_system=sysid, source_component=compid, dialect=DIALECT
+        )
+        self.mav: Any = self.conn.mav
+
+    @classmethod
+    def gcs(cls) -> MavPeer:
+        """A ground station listening on a free port (pass `port` as `--gcs`)."""
+        return cls("udpin:127.0.0.1:0", *GCS_IDS)
+
+    @classmethod
+    def to(cls, port: int, sysid: int, compid: int) -> MavPeer:
+        """A peer that sends to the simulator's listen port first (udpout)."""
+        return cls(f"udpout:127.0.0.1:{port}", sysid, compid)
+
+    @property
+    def port(self) -> int:
+        return int(self.conn.port.getsockname()[1])
+
+    def recv(self, timeout: float) -> Any:
+        return self.conn.recv_match(blocking=True, timeout=timeout)
+
+    def wait(
+        self,
+        types: str | Sequence[str],
+        cond: Callable[[Any], bool] | None = None,
+        timeout: float = 3.0,
+    ) -> Any:
+        """The next message of `types` satisfying `cond`; AssertionError on timeout."""
+        wanted = {types} if isinstance(types, str) else set(types)
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise AssertionError(f"no {sorted(wanted)} within {timeout} s")
+            m = self.conn.recv_match(type=list(wanted), blocking=True, timeout=min(left, POLL_S))
+            if m is not None and (cond is None or cond(m)):
+                return m
+
+    def collect(self, duration: float, types: str | Sequence[str] | None = None) -> list[Any]:
+        """Everything (of `types`) received during `duration` seconds."""
+        wanted = None if types is None else ({types} if isinstance(types, str) else set(types))
+        out = []
+        deadline = time.monotonic() + duration
+        while (left := deadline - time.monotonic()) > 0:
+            m = self.conn.recv_match(blocking=True, timeout=min(left, POLL_S))
+            if m is not None and m.get_type() != "BAD_DATA":
+                if wanted is None or m.get_type() in wanted:
+                    out.append(m)
+        return out
+
+    def drain(self) -> list[Any]:
+        """Messages already buffered, without waiting."""
+        out = []
+        while (m := self.conn.recv_match(blocking=False)) is not None:
+            out.append(m)
+        return out
+
+    def command(
+        self,
+        command: int,
+        *params: float,
+        target: tuple[int, int] = (1, 1),
+        timeout: float = 3.0,
+        as_int: bool = False,
+    ) -> Any:
+        """Send COMMAND_LONG (or COMMAND_INT) and return its COMMAND_ACK."""
+        p = [*params, *([0.0] * (7 - len(params)))]
+        if as_int:
+            self.mav.command_int_send(
+                *target, 0, command, 0, 0, p[0], p[1], p[2], p[3], int(p[4]), int(p[5]), p[6]
+            )
+        else:
+            self.mav.command_long_send(*target, command, 0, *p)
+        return self.wait("COMMAND_ACK", lambda m: m.command == command, timeout)
+
+    def close(self) -> None:
+        self.conn.close()
