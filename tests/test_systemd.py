@@ -43,7 +43,7 @@ def test_ready_then_watchdog_and_no_ping_while_stalled(tmp_path):
         while time.monotonic() - t0 < 6.0:
             try:
                 data = sock.recv(4096)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             got.append((time.monotonic() - t0, data.decode()))
         proc.send_signal(signal.SIGTERM)
@@ -51,7 +51,7 @@ def test_ready_then_watchdog_and_no_ping_while_stalled(tmp_path):
         while True:
             try:
                 got.append((time.monotonic() - t0, sock.recv(4096).decode()))
-            except (socket.timeout, BlockingIOError):
+            except (TimeoutError, BlockingIOError):
                 break
     finally:
         if proc.poll() is None:
