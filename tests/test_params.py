@@ -94,3 +94,19 @@ def test_change_mid_run_has_no_thrust_jump():
     set_param(h, "CTL_TYPE", 1.0)  # switch to ASMC mid-run, also blended
     assert max_step(20) <= normal + 1.0
     assert h.core.pipeline.controller.name == "asmc"
+
+
+def test_companion_mission_persists_across_restart(tmp_path):
+    h = Harness(preset="calm", state_dir=str(tmp_path))
+    h.run(0.2)
+    items = demo_items()
+    assert h.upload_to_companion(items) == mavlink.MAV_MISSION_ACCEPTED
+    h2 = Harness(preset="calm", state_dir=str(tmp_path))
+    assert [i.command for i in h2.core.mission] == [i.command for i in items]
+    assert h2.core.mission_source == "companion"
+    assert len(h2.core.server.items) == len(items)
+    # and it is tracked after the restart
+    h2.run(0.3)
+    h2.armed, h2.mode = True, ROVER_MODES["GUIDED"]
+    h2.run(5.0)
+    assert h2.core.engaged

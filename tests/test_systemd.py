@@ -34,7 +34,7 @@ def test_ready_then_watchdog_and_no_ping_while_stalled(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "usv_companion.cli", "--quiet",
          "--link", f"udpout:127.0.0.1:{_free_udp_port()}",
-         "--inject-stall", f"{stall_at}:{stall_for}"],
+         "--inject-fault", f"stall@{stall_at}:{stall_for}"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )
     got: list[tuple[float, str]] = []

@@ -44,8 +44,9 @@ def build_parser() -> OneLineParser:
     p.add_argument("--state-dir", help="persist parameters and missions here")
     p.add_argument("--print-config", action="store_true", help="print the effective configuration")
     p.add_argument(
-        "--inject-stall", metavar="AT:SECONDS",
-        help="testing aid: block the control loop at monotonic AT s after start for SECONDS",
+        "--inject-fault", action="append", default=[], metavar="KIND@AT[:SECONDS]",
+        help="testing aid: 'stall@AT:SECONDS' blocks the control loop, 'raise@AT' makes one "
+        "tick raise, AT seconds after start",
     )
     sub = p.add_subparsers(dest="command", parser_class=OneLineParser)
     up = sub.add_parser("upload", help="upload a QGC WPL 110 or .plan mission")
@@ -95,15 +96,24 @@ def cmd_service(cfg: CompanionConfig, args: argparse.Namespace) -> int:
                 print(_status_line(core), flush=True)  # type: ignore[arg-type]
 
         svc = CompanionService(cfg, on_status=status)
-        if args.inject_stall:
-            at, _, secs = args.inject_stall.partition(":")
-            try:
-                svc.fault_stall = (svc.clock() + float(at), float(secs))
-            except ValueError:
-                raise UsageError("--inject-stall takes AT:SECONDS") from None
+        for spec in args.inject_fault:
+            svc.faults.append(parse_fault(spec, svc.clock()))
         return await svc.run(stop)
 
     return asyncio.run(go())
+
+
+def parse_fault(spec: str, t0: float) -> tuple[str, float, float]:
+    """'stall@AT:SECONDS' or 'raise@AT' -> (kind, absolute monotonic time, seconds)."""
+    kind, _, rest = spec.partition("@")
+    at, _, secs = rest.partition(":")
+    try:
+        when, length = t0 + float(at), float(secs or 0.0)
+    except ValueError:
+        raise UsageError(f"bad --inject-fault {spec!r}: want KIND@AT[:SECONDS]") from None
+    if kind not in ("stall", "raise"):
+        raise UsageError(f"bad --inject-fault {spec!r}: kind must be stall or raise")
+    return kind, when, length
 
 
 def cmd_upload(args: argparse.Namespace) -> int:

@@ -11,12 +11,13 @@ from usv_companion.config.loader import (
     config_dir,
     load_section,
     load_yaml,
+    require_nonnegative,
     require_odd_exponents,
     require_positive,
 )
 
-ControllerName = Literal["aitsmc", "asmc"]
-CONTROLLER_NAMES: tuple[str, ...] = ("aitsmc", "asmc")
+ControllerName = Literal["aitsmc", "asmc", "pid"]
+CONTROLLER_NAMES: tuple[str, ...] = ("aitsmc", "asmc", "pid")
 
 
 @dataclass(frozen=True)
@@ -80,10 +81,34 @@ class AsmcGains:
 
 
 @dataclass(frozen=True)
+class PidGains:
+    """PID heading autopilot and surge PI baseline (`usv_companion.control.pid`).
+
+    Flat on purpose: each number is also a MAVLink parameter `PID_<FIELD>`.
+    """
+
+    kp_u: float  # surge proportional gain [N / (m/s)]
+    ki_u: float  # surge integral gain [N / m]
+    kp_psi: float  # heading proportional gain [N m / rad]
+    ki_psi: float  # heading integral gain [N m / (rad s)]
+    kd_psi: float  # yaw-rate (derivative-on-measurement) gain [N m s / rad]
+    t_aw: float  # back-calculation anti-windup tracking time constant [s]
+    ff_u: bool  # surge feed-forward of the nominal model at u_d (drag, udot_d)
+    ff_psi: bool  # heading feed-forward of the nominal f_psi at r_d and rdot_d
+
+    def validate(self) -> None:
+        for k in ("kp_u", "kp_psi", "kd_psi", "t_aw"):
+            require_positive(k, getattr(self, k))
+        for k in ("ki_u", "ki_psi"):
+            require_nonnegative(k, getattr(self, k))
+
+
+@dataclass(frozen=True)
 class ControllerSettings:
     type: ControllerName
     aitsmc: AitsmcGains
     asmc: AsmcGains
+    pid: PidGains
 
 
 @dataclass(frozen=True)
@@ -120,9 +145,8 @@ class ControlConfig:
 
     def with_controller(self, name: str) -> ControlConfig:
         if name not in CONTROLLER_NAMES:
-            raise ConfigError(
-                "controller.type", f"unknown controller {name!r} (known: aitsmc, asmc)"
-            )
+            known = ", ".join(CONTROLLER_NAMES)
+            raise ConfigError("controller.type", f"unknown controller {name!r} (known: {known})")
         return replace(self, controller=replace(self.controller, type=name))  # type: ignore[arg-type]
 
 

@@ -17,7 +17,7 @@ mission's path from the beginning (from where the boat is, if it is far away).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +54,7 @@ US_PER_S = 1e6
 DEGE7 = 1e7
 MAX_LAT, MAX_LON = 90.0, 180.0
 PARAM_STATE_FILE = "params.yaml"
+MISSION_STATE_FILE = "mission.yaml"
 MS_PER_S = 1000.0
 TELEMETRY_FIELDS = (
     "e_u", "e_psi", "s_u", "s_psi", "K1_u", "K1_psi", "u_d", "psi_d", "x_e", "y_e",
@@ -108,9 +109,11 @@ class CompanionCore:
         self.pipeline = ControlPipeline(cfg.control, cfg.vehicle, FLOAT)
         self.backend = make_backend(s.output, cfg.thrusters, s.sysid, s.autopilot_compid)
         m = s.mission
+        self.mission_file = Path(s.state_dir) / MISSION_STATE_FILE if s.state_dir else None
+        stored = self._load_stored_mission()
         self.server = MissionServer(
             s.sysid, s.compid, validate=self._validate, timeout_s=m.protocol_timeout_s,
-            max_retries=m.protocol_retries,
+            max_retries=m.protocol_retries, initial=list(stored) or None,
         )
         self.mirror: MissionClient | None = None
         self.mirror_wanted = m.mirror_vehicle
@@ -129,8 +132,8 @@ class CompanionCore:
         self.last_telemetry = -math.inf
         self.t_boot = now
         # Mission and session
-        self.mission: tuple[MissionItem, ...] = ()
-        self.mission_source = ""
+        self.mission: tuple[MissionItem, ...] = stored
+        self.mission_source = "companion" if stored else ""
         self.trajectory: MissionTrajectory | None = None
         self.session = False  # an engagement is under way (maybe in failsafe)
         self.engaged = False  # the controller is driving right now
@@ -228,8 +231,23 @@ class CompanionCore:
             skip_home=m.skip_home, max_speed=m.max_speed,
         )
 
+    def _load_stored_mission(self) -> tuple[MissionItem, ...]:
+        if self.mission_file is None:
+            return ()
+        raw = read_yaml_state(self.mission_file).get("items", [])
+        try:
+            return tuple(MissionItem(**dict(r)) for r in raw)
+        except (TypeError, ValueError):
+            return ()
+
+    def _store_mission(self, items: tuple[MissionItem, ...]) -> None:
+        if self.mission_file is not None:
+            write_yaml_state(self.mission_file, {"items": [asdict(i) for i in items]})
+
     def _install_mission(self, items: tuple[MissionItem, ...], source: str) -> list[Message]:
         out: list[Message] = []
+        if source == "companion":
+            self._store_mission(items)
         if self.session:
             out += self._end_session("new mission")
         self.mission = items
@@ -355,6 +373,7 @@ class CompanionCore:
                 if self.session:
                     out += self._end_session("mission cleared")
                 self.mission, self.mission_source = (), ""
+                self._store_mission(())
         return out
 
     # ------------------------------------------------------------------ control

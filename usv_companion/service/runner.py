@@ -61,7 +61,7 @@ class CompanionService:
         self._next_watchdog = 0.0
         self.tlog: TlogWriter | None = None
         self.csv: TickCsv | None = None
-        self.fault_stall: tuple[float, float] | None = None  # (at, seconds): testing aid
+        self.faults: list[tuple[str, float, float]] = []  # (kind, at, seconds): testing aid
 
     def _open_logs(self) -> None:
         lg = self.cfg.settings.logs
@@ -132,12 +132,10 @@ class CompanionService:
 
     # ------------------------------------------------------------------ ticks
     def _safe_tick(self, now: float) -> None:
-        if self.fault_stall is not None and now >= self.fault_stall[0]:
-            at, seconds = self.fault_stall
-            self.fault_stall = None
-            log.warning("fault injection: stalling the control loop for %.1f s", seconds)
-            time.sleep(seconds)  # deliberately blocks the event loop
+        fault = self._due_fault(now)
         try:
+            if fault == "raise":
+                raise RuntimeError("fault injection: exception inside a control tick")
             out = self.core.tick(now)
         except Exception:  # noqa: BLE001 - a bug in one tick gives neutral thrust, not a crash
             self.core.tick_errors += 1
@@ -151,6 +149,17 @@ class CompanionService:
                 self.tlog.tick(row)
             if self.csv is not None:
                 self.csv.tick(row)
+
+    def _due_fault(self, now: float) -> str | None:
+        for f in self.faults:
+            kind, at, seconds = f
+            if now >= at:
+                self.faults.remove(f)
+                if kind == "stall":
+                    log.warning("fault injection: stalling the control loop for %.1f s", seconds)
+                    time.sleep(seconds)  # deliberately blocks the event loop
+                return kind
+        return None
 
     def _fire(self) -> None:
         if self._timer is not None:
