@@ -32,6 +32,20 @@ companion:
     csv: true                    # one CSV row of controller state per engaged tick
     max_bytes: 50000000          # rotate a log file when it would exceed this size
     backups: 5                   # rotated files kept (.1 newest ... .N oldest)
+  signing:                       # MAVLink 2 message signing (docs/security.md)
+    key_file: ""                 # "" = off; 32 raw bytes, 64 hex characters, or a passphrase (SHA-256)
+    link_id: 1                   # our signing link id
+    accept_unsigned:             # read-only telemetry still read when unsigned; never commands
+      - HEARTBEAT
+      - ODOMETRY
+      - ATTITUDE
+      - LOCAL_POSITION_NED
+      - GLOBAL_POSITION_INT
+      - GPS_GLOBAL_ORIGIN
+      - SYS_STATUS
+      - SERVO_OUTPUT_RAW
+      - MISSION_CURRENT
+      - STATUSTEXT
   state_dir: ""                  # folder for persisted parameters and missions; "" = none (--state-dir)
   files:
     vehicle: vehicle.yaml        # nominal model for the controller

@@ -61,6 +61,22 @@ class LogSettings:
 
 
 @dataclass(frozen=True)
+class SigningSettings:
+    key_file: str
+    link_id: int
+    accept_unsigned: tuple[str, ...]
+
+    def validate(self) -> None:
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+        if not 0 <= self.link_id <= 255:
+            raise ConfigError("link_id", "must be 0..255")
+        for i, name in enumerate(self.accept_unsigned):
+            if not hasattr(mavlink, f"MAVLINK_MSG_ID_{name}"):
+                raise ConfigError(f"accept_unsigned[{i}]", f"unknown MAVLink message {name!r}")
+
+
+@dataclass(frozen=True)
 class CompanionFiles:
     vehicle: str
     control: str
@@ -88,6 +104,7 @@ class CompanionSettings:
     telemetry_rate_hz: float
     mission: MissionSettings
     logs: LogSettings
+    signing: SigningSettings
     state_dir: str
     files: CompanionFiles
 

@@ -18,6 +18,7 @@ from pathlib import Path
 from usv_companion.config.companion import CompanionConfig
 from usv_companion.mavlink.codec import Decoder, Encoder, MAVLink_message
 from usv_companion.mavlink.link import Address, Link, parse_link_url
+from usv_companion.mavlink.signing_keys import signing_from_settings
 from usv_companion.service.core import CompanionCore
 from usv_companion.service.logs import TickCsv, TlogWriter
 from usv_companion.service.sdnotify import Notifier
@@ -45,7 +46,9 @@ class CompanionService:
         s = cfg.settings
         self.clock = clock
         self.link = Link(parse_link_url(s.link))
-        self.encoder = Encoder(s.sysid, s.compid)
+        sg = s.signing
+        self.signing = signing_from_settings(sg.key_file, sg.link_id, sg.accept_unsigned)
+        self.encoder = Encoder(s.sysid, s.compid, self.signing)
         self.decoders: dict[Address, Decoder] = {}
         self.core = CompanionCore(cfg, clock())
         self.on_status = on_status
@@ -104,7 +107,7 @@ class CompanionService:
     def _on_datagram(self, data: bytes, addr: Address) -> None:
         dec = self.decoders.get(addr)
         if dec is None:
-            dec = self.decoders[addr] = Decoder()
+            dec = self.decoders[addr] = Decoder(signing=self.signing)
         now = self.clock()
         for msg in dec.decode(data):
             if self.tlog is not None:
