@@ -71,7 +71,7 @@ def test_json_is_deterministic_per_seed_and_differs_across_seeds():
     "args, needle",
     [
         (["scenario", "nope"], "unknown scenario"),
-        (["scenario", "trajectory", "--controller", "pid"], "unknown controller"),
+        (["scenario", "trajectory", "--controller", "lqr"], "unknown controller"),
         (["scenario", "trajectory", "--disturbances", "stormy"], "unknown disturbance preset"),
     ],
 )

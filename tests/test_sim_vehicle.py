@@ -32,6 +32,7 @@ DENIED = mavlink.MAV_RESULT_DENIED
 FAILED = mavlink.MAV_RESULT_FAILED
 UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 NAN = math.nan
+INT32_MAX = 0x7FFFFFFF
 
 
 def wire(msg: mavlink.MAVLink_message, src: tuple[int, int] = GCS) -> mavlink.MAVLink_message:
@@ -52,9 +53,10 @@ def make(disturbances: str = "calm", seed: int = 0, sim_clock: bool = True, thru
 def cmd(v: SimVehicle, command: int, *params: float, target=(1, 1), as_int: bool = False,
         now: float = 0.0) -> list:
     p = [*params, *([0.0] * (7 - len(params)))]
-    if as_int:
+    if as_int:  # NaN in param5/6 has the integer form INT32_MAX ("ignore") in COMMAND_INT
+        x, y = (int(q) if math.isfinite(q) else INT32_MAX for q in p[4:6])
         m = mavlink.MAVLink_command_int_message(
-            *target, 0, command, 0, 0, p[0], p[1], p[2], p[3], int(p[4]), int(p[5]), p[6]
+            *target, 0, command, 0, 0, p[0], p[1], p[2], p[3], x, y, p[6]
         )
     else:
         m = mavlink.MAVLink_command_long_message(*target, command, 0, *p)
@@ -252,8 +254,7 @@ def test_do_set_actuator_in_command_int_scales_params_5_and_6() -> None:
     )
     v = make(thrusters=th)
     arm_guided(v)
-    int32_max = 0x7FFFFFFF
-    r = ack(v, 187, NAN, NAN, NAN, NAN, 5_000_000, int32_max, 0, as_int=True)
+    r = ack(v, 187, NAN, NAN, NAN, NAN, 5_000_000, NAN, 0, as_int=True)
     assert r == ACCEPTED
     assert step_pwm(v) == (1700, NEUTRAL)  # 0.5 -> 1700; INT32_MAX = no change
 

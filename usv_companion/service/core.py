@@ -56,6 +56,7 @@ MAX_LAT, MAX_LON = 90.0, 180.0
 PARAM_STATE_FILE = "params.yaml"
 MISSION_STATE_FILE = "mission.yaml"
 MS_PER_S = 1000.0
+REJECTION_REPORT_S = 10.0  # at most one STATUSTEXT summary of rejected input this often
 TELEMETRY_FIELDS = (
     "e_u", "e_psi", "s_u", "s_psi", "K1_u", "K1_psi", "u_d", "psi_d", "x_e", "y_e",
     "T_port", "T_stbd",
@@ -130,6 +131,9 @@ class CompanionCore:
         self.last_stream_request = -math.inf
         self.last_heartbeat_sent = -math.inf
         self.last_telemetry = -math.inf
+        self.last_rejection_report = -math.inf
+        self.reported_rejections = 0
+        self.link_rejected = 0  # malformed or unsigned frames, counted by the shell
         self.t_boot = now
         # Mission and session
         self.mission: tuple[MissionItem, ...] = stored
@@ -562,6 +566,7 @@ class CompanionCore:
                 )
             )
         out += self._telemetry(now)
+        out += self._rejection_report(now)
         fresh = self.sample_wall is not None and now - self.sample_wall < self.s.odometry_timeout_s
         if self.last_heartbeat is not None and not fresh:
             if now - self.last_stream_request >= self.s.stream_request_period_s:
@@ -580,6 +585,24 @@ class CompanionCore:
         if self.completed and (not self.armed or self.custom_mode != self.s.engage_custom_mode):
             self.completed = False  # a new engagement may run the mission again
         return out
+
+    def rejections(self) -> dict[str, int]:
+        """Every kind of refused input, counted since start (STATUSTEXT summary, logs)."""
+        out = {"frames": self.link_rejected, "params": self.params.refused}
+        out.update({f"state_{k}": v for k, v in self.state_in.rejected.items()})
+        return out
+
+    def _rejection_report(self, now: float) -> list[Message]:
+        if now - self.last_rejection_report < REJECTION_REPORT_S:
+            return []
+        counts = self.rejections()
+        total = sum(counts.values())
+        if total == self.reported_rejections:
+            return []
+        self.last_rejection_report = now
+        self.reported_rejections = total
+        parts = ", ".join(f"{k} {v}" for k, v in counts.items() if v)
+        return self._note(mavlink.MAV_SEVERITY_WARNING, f"rejected: {parts}")
 
     def _telemetry(self, now: float) -> list[Message]:
         rate = self.s.telemetry_rate_hz

@@ -217,6 +217,7 @@ class CompanionService:
         while not stop.is_set():
             await asyncio.sleep(period)
             now = self.clock()
+            self.core.link_rejected = sum(d.stats.rejected for d in self.decoders.values())
             try:
                 self.send(self.core.periodic(now))
             except Exception:  # noqa: BLE001
