@@ -213,8 +213,18 @@ def batch_child(n: int, duration_s: float, repeats: int) -> dict[str, Any]:
     runs = []
     for r in range(repeats):
         seeds = list(range(r * n, (r + 1) * n))
+        before = resource.getrusage(resource.RUSAGE_SELF)
         loop, call, totals = _one_run(seeds, duration_s, "all")
-        runs.append({"loop_s": loop, "call_s": call, "components_s": totals})
+        after = resource.getrusage(resource.RUSAGE_SELF)
+        runs.append(
+            {
+                "loop_s": loop,
+                "call_s": call,
+                "components_s": totals,
+                "minor_faults": after.ru_minflt - before.ru_minflt,
+                "sys_s": after.ru_stime - before.ru_stime,
+            }
+        )
     maxrss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {"n": n, "duration_s": duration_s, "runs": runs, "maxrss_mb": maxrss_kb / 1024.0}
 
@@ -262,6 +272,8 @@ def bench_batch(
         "loop_s": _stats([r["loop_s"] for r in raw["runs"]]),
         "setup_s": _stats([r["call_s"] - r["loop_s"] for r in raw["runs"]]),
         "components_us_per_vehicle_step": {k: _stats(v) for k, v in comps.items()},
+        "minor_faults_per_step": _stats([r["minor_faults"] / steps for r in raw["runs"]]),
+        "sys_share": _stats([r["sys_s"] / r["call_s"] for r in raw["runs"]]),
         "maxrss_mb": raw["maxrss_mb"],
     }
 
@@ -329,9 +341,10 @@ def markdown(res: dict[str, Any]) -> str:
         f" median of {res['batch'][0]['us_per_vehicle_step']['n'] if res['batch'] else 0} runs"
         " per size (each size in its own process):",
         "",
-        "| N | duration | us / vehicle-step (min-max) | vehicle-steps / s | speed-up vs 1 FLOAT "
-        "vehicle | plant.step | noise.at | step_trajectory | metrics | setup s | peak RSS MB |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| N | duration | us / vehicle-step (min-max) | vehicle-steps / s | speed-up vs 1 "
+        "FLOAT vehicle | plant.step | noise.at | step_trajectory | metrics | setup s "
+        "| page faults / step | sys time | peak RSS MB |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     rows = [(b, "") for b in res["batch"]]
     rows += [(b, " (OPENBLAS vars unset)") for b in res.get("batch_openblas_unset", [])]
@@ -347,10 +360,12 @@ def markdown(res: dict[str, Any]) -> str:
             f"{b['vehicle_steps_per_s']['median']:,.0f} | "
             f"{scalar_us / b['us_per_vehicle_step']['median']:.1f}x | {cm('plant.step')} | "
             f"{cm('noise.at (in plant.step)')} | {cm('pipeline.step_trajectory')} | "
-            f"{cm('metrics.update')} | {b['setup_s']['median']:.2f} | {b['maxrss_mb']:.0f} |"
+            f"{cm('metrics.update')} | {b['setup_s']['median']:.2f} | "
+            f"{b['minor_faults_per_step']['median']:.0f} | {b['sys_share']['median']:.0%} | "
+            f"{b['maxrss_mb']:.0f} |"
         )
     for note in res.get("batch_skipped", []):
-        lines.append(f"| {note} | | | | | | | | | | |")
+        lines.append(f"| {note} |" + " |" * 12)
     lines += [
         "",
         f"One full run, `{cli['command']}`, median of {cli['wall_time_s']['n']}:",
@@ -407,7 +422,9 @@ def main(argv: list[str] | None = None) -> int:
         help="print one JSON object instead of the tables, or write it to PATH",
     )
     p.add_argument("--repeats", type=int, help="repeats per measurement (default 5, quick 3)")
-    p.add_argument("--sizes", type=int, nargs="+", help="batch sizes (default 1000 5000 10000)")
+    p.add_argument(
+        "--sizes", type=int, nargs="+", help="batch sizes (default 1000 5000 10000 20000)"
+    )
     p.add_argument("--batch-duration", type=float, help="simulated s per batch run (default 10)")
     p.add_argument("--child-batch", type=int, help=argparse.SUPPRESS)
     p.add_argument("--child-duration", type=float, help=argparse.SUPPRESS)
@@ -417,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(batch_child(a.child_batch, a.child_duration, a.child_repeats)))
         return 0
     repeats = a.repeats or (3 if a.quick else 5)
-    sizes = a.sizes or ([1000] if a.quick else [1000, 5000, 10000])
+    sizes = a.sizes or ([1000] if a.quick else [1000, 5000, 10000, 20000])
     batch_s = a.batch_duration or (2.0 if a.quick else 10.0)
     res: dict[str, Any] = {
         "mode": ("quick" if a.quick else "full") + f", {repeats} repeats",

@@ -25,6 +25,18 @@ controller:
   asmc:                   # same k_theta, mu, K_min, K_max, K2 as aitsmc (like for like)
     lambda_u: 0.001
     lambda_psi: 1.0
+  pid:                    # classical baseline (usv_companion/control/pid.py, docs/campaigns.md)
+    # Pole placement on the nominal model, tuned once on seed 0 of both scenarios
+    # (python -m sim_bridge.campaign.tune_pid): omega_u = 4, omega_psi = 4 rad/s, the
+    # best admissible grid point (bandwidth <= 4 rad/s, chattering <= AITSMC's).
+    kp_u: 129.0           # surge P [N/(m/s)]       = m11 omega_u            (m11 = 32.25 kg)
+    ki_u: 129.0           # surge I [N/m]           = m11 omega_u^2 / 4      (critically damped)
+    kp_psi: 110.24        # heading P [N m/rad]     = m33 omega_psi^2        (m33 = 6.89 kg m^2)
+    ki_psi: 44.096        # heading I [N m/(rad s)] = kp_psi omega_psi / 10  (Fossen)
+    kd_psi: 55.12         # yaw-rate gain [N m s/rad] = 2 zeta omega_psi m33 (zeta = 1)
+    t_aw: 0.5             # back-calculation anti-windup time constant [s]
+    ff_u: true            # feed-forward of the nominal surge model at u_d (drag, udot_d)
+    ff_psi: true          # feed-forward of the nominal yaw model at r_d (f_psi, rdot_d)
 guidance:                 # eqs 44-48
   k_U: 0.1                # along-track gain
   Delta_L: 1.0            # look-ahead distance [m]

@@ -43,3 +43,13 @@ presets:
     current: {enabled: false}
     waves: {enabled: false}
     wind: {enabled: false}
+  rough:                   # a stress test beyond the paper: its 5.1 sea, waves and wind scaled up
+    base: paper-5.1        # current as in 5.1 (the full current, not 5.2's half)
+    waves:                 # x1.5 wave-force noise and drift bounds
+      sigma_w_F1: 15.0
+      sigma_w_F2: 3.0
+      sigma_w_N1: 1.5
+      sigma_w_N2: 0.15
+      d_F_max: 22.5
+      d_N_max: 4.5
+    wind: {V_w: 12.0}      # [m/s] Beaufort 6 (5.1: 10.28); wind loads x1.36

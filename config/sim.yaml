@@ -1,31 +1,34 @@
 # `usv-sim serve`: the VTec S-III as a MAVLink vehicle over UDP (SPEC section 9).
 # Every key can be overridden by a command-line option where one exists
 # (`usv-sim serve --help`). Times are seconds, rates hertz.
-sim:
-  identity:
+sim:                           # settings of `usv-sim serve`
+  identity:                    # who the simulated autopilot is
     sysid: 1                   # MAVLink system id of the simulated autopilot (SPEC 9)
     compid: 1                  # MAVLink component id (MAV_COMP_ID_AUTOPILOT1)
-  network:
+  network:                     # UDP endpoints and the peer table
     listen: 127.0.0.1:14540    # UDP address the vehicle listens on; any number of peers (--listen)
     gcs: 127.0.0.1:14550       # peer sent to from the start, like SITL's 14550; null for none (--gcs)
     peer_timeout_s: 10.0       # a peer heard from is dropped after this long silent (wall clock)
     max_peers: 16              # most UDP peers served at once (the gcs peer included)
-  time:
+  time:                        # simulation time vs wall clock
     pace: realtime             # realtime | speedup | lockstep (--realtime/--speedup/--lockstep)
     speedup: 1.0               # simulated seconds per wall second with pace speedup (--speedup)
     physics_rate_hz: 100.0     # plant steps per simulated second; >= 100 (SPEC 3: dt <= 0.01 s)
     max_catchup_s: 0.5         # behind the wall clock by more than this: re-anchor, do not sprint
-  lockstep:
+    start_paused: false        # hold the boat and its disturbances at t = 0 until first armed
+                               # (telemetry still flows), so a SITL run matches the headless
+                               # scenario of the same seed (--start-paused)
+  lockstep:                    # pace lockstep: step per ODOMETRY + thruster command set
     step_timeout_s: 0.2        # wall time to wait for a complete thruster command set per step
     idle_after_s: 1.0          # no thruster command for this long (wall): free-run, not lockstep
     idle_speedup: 1.0          # pace of that free run, simulated seconds per wall second
-  thrust_input:
+  thrust_input:                # RC override / DO_SET_SERVO / DO_SET_ACTUATOR handling
     timeout_s: 1.0             # thrusters go neutral this long after their last command
                                # (simulation time with pace lockstep, wall clock otherwise)
     pwm_min: 1000              # thruster PWM commands below this are rejected, never applied [us]
     pwm_max: 2000              # thruster PWM commands above this are rejected [us]; inside, the
                                # thrusters.yaml table saturates beyond its ends
-  origin:
+  origin:                      # where local NED (0, 0) is on the globe
     lat: 20.24                 # local NED origin = home, WGS84 degrees (--origin LAT,LON);
     lon: -103.10               # default: open water on Lake Chapala (Jalisco, MX)
     alt_m: 1524.0              # MSL altitude of the water surface [m] (GLOBAL_POSITION_INT.alt)
@@ -35,7 +38,7 @@ sim:
   vehicle_file: null           # vehicle YAML; null = shipped config/vehicle.yaml (relative: to this file)
   thrusters_file: null         # thruster table/channels YAML; null = shipped config/thrusters.yaml
   disturbance_file: null       # disturbance presets YAML; null = shipped config/disturbances.yaml
-  mission:
+  mission:                     # the mission store (MAVLink mission protocol)
     timeout_s: 1.5             # mission protocol item re-request timeout (wall clock)
     max_retries: 5             # re-requests before an upload is cancelled
     max_items: 1000            # largest mission accepted (MAV_MISSION_NO_SPACE above)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import math
+from functools import partial
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -218,53 +219,86 @@ class DisturbanceModel:
     """Force formulas and state derivatives of eqs (9)-(20), for one preset.
 
     Angles enter through cos/sin of (beta - psi), expanded with the precomputed
-    cos/sin of each beta so each call needs only cos(psi), sin(psi).
+    cos/sin of each beta so each call needs only cos(psi), sin(psi); directions that
+    coincide (the paper uses one 0.77 rad for current, waves and wind) share one
+    rotation (`rotations`). `size` > 1 (a batch on NUMPY) stores the constants as (N,)
+    arrays: numpy multiplies two arrays faster than an array by a Python float.
     """
 
-    def __init__(self, params: DisturbanceParams, geometry: WindGeometry, xp: Namespace) -> None:
+    def __init__(
+        self, params: DisturbanceParams, geometry: WindGeometry, xp: Namespace, size: int = 1
+    ) -> None:
         self.params = params
         self.xp = xp
         c, w, a = params.current, params.waves, params.wind
         self.current_on = c.enabled
         self.waves_on = w.enabled
         self.wind_on = a.enabled
-        self.mu_c = c.mu_c
-        self.current_scale = c.scale
+        k = partial(xp.const, size=size)
+        self.mu_c = k(c.mu_c)
+        self.current_scale = k(c.scale)
         self.cb_c, self.sb_c = math.cos(c.beta_c), math.sin(c.beta_c)
-        self.scb_c, self.ssb_c = c.scale * self.cb_c, c.scale * self.sb_c
         self.cb_v, self.sb_v = math.cos(w.beta_wave), math.sin(w.beta_wave)
         self.cb_w, self.sb_w = math.cos(a.beta_wind), math.sin(a.beta_wind)
-        self.K_w = w.K_w
-        self.two_lambda = 2.0 * w.lambda_w
-        self.omega_0 = w.omega_0
-        self.omega_0_sq_g = w.omega_0**2 / w.gravity
-        self.V_w = a.V_w
+        # One rotation per distinct direction among the enabled components.
+        betas = [
+            (on, beta)
+            for on, beta in ((c.enabled, c.beta_c), (w.enabled, w.beta_wave),
+                             (a.enabled, a.beta_wind))
+        ]
+        unique = sorted({beta for on, beta in betas if on})
+        self._rot_cs = [(k(math.cos(b)), k(math.sin(b))) for b in unique]
+        self.rot_current, self.rot_waves, self.rot_wind = (
+            unique.index(beta) if on else -1 for on, beta in betas
+        )
+        self.K_w = k(w.K_w)
+        self.two_lambda = k(2.0 * w.lambda_w)
+        self.omega_0 = k(w.omega_0)
+        self.omega_0_sq_g = k(w.omega_0**2 / w.gravity)
+        self.V_w = k(a.V_w)
         self.q_factor = 0.5 * a.rho_a
         self.A_FW, self.A_LW, self.L_OA = geometry.A_FW, geometry.A_LW, geometry.L_OA
         self.area_ratio = geometry.A_FW / geometry.A_LW
         self.cd_head, self.cd_tail, self.CD_t = a.CD_lAF_head, a.CD_lAF_tail, a.CD_t
         self.half_delta = 0.5 * a.delta
         self.cn_slope = a.C_N_slope
-        # Folded constants of eqs (17)-(20), see `wind_load`.
-        self.uw_c, self.uw_s = self.V_w * self.cb_w, self.V_w * self.sb_w
-        self.kX_head = -self.q_factor * self.cd_head * self.A_FW
-        self.kX_tail = -self.q_factor * self.cd_tail * self.A_FW
-        self.kY = -self.q_factor * self.CD_t * self.A_LW
-        self.kN = self.cn_slope * self.L_OA
-        self.den_head = _WIND_S2_FACTOR * self._den_coefficient(self.cd_head)
-        self.den_tail = _WIND_S2_FACTOR * self._den_coefficient(self.cd_tail)
+        # Folded constants of eqs (17)-(20), see `wind_load_rel`.
+        self.kX_head = k(-self.q_factor * self.cd_head * self.A_FW)
+        self.kX_tail = k(-self.q_factor * self.cd_tail * self.A_FW)
+        self.kY = k(-self.q_factor * self.CD_t * self.A_LW)
+        self.kN = k(self.cn_slope * self.L_OA)
+        self.den_head = k(_WIND_S2_FACTOR * self._den_coefficient(self.cd_head))
+        self.den_tail = k(_WIND_S2_FACTOR * self._den_coefficient(self.cd_tail))
+        self.one = k(1.0)
+        self.half_pi = k(_HALF_PI)
+        self.v2_floor = k(_WIND_V2_FLOOR)
 
     def _den_coefficient(self, cd_laf: float) -> float:
         """delta/2 (1 - CD_l / CD_t) with CD_l = CD_lAF A_FW / A_LW (eq 18)."""
         return self.half_delta * (1.0 - cd_laf * self.area_ratio / self.CD_t)
 
+    def rotations(self, cpsi: Any, spsi: Any) -> list[tuple[Any, Any]]:
+        """cos, sin of (beta - psi) for each distinct direction (index: rot_current, ...)."""
+        return [(cb * cpsi + sb * spsi, sb * cpsi - cb * spsi) for cb, sb in self._rot_cs]
+
+    def _rel(self, index: int, cpsi: Any, spsi: Any) -> tuple[Any, Any]:
+        return self.rotations(cpsi, spsi)[index]
+
     def current_velocity(self, V_c: Any, cpsi: Any, spsi: Any) -> tuple[Any, Any]:
         """nu_c in the body frame, eq (10) (times the preset's scale)."""
-        cb, sb = self.scb_c, self.ssb_c
-        return V_c * (cb * cpsi + sb * spsi), V_c * (sb * cpsi - cb * spsi)
+        return self.current_velocity_rel(V_c, *self._rel(self.rot_current, cpsi, spsi))
+
+    def current_velocity_rel(self, V_c: Any, c_rel: Any, s_rel: Any) -> tuple[Any, Any]:
+        """Eq (10) from c_rel, s_rel = cos, sin(beta_c - psi)."""
+        Vs = self.current_scale * V_c
+        return Vs * c_rel, Vs * s_rel
 
     def wind_load(self, u: Any, v: Any, cpsi: Any, spsi: Any) -> tuple[Any, Any, Any]:
-        """tau_wind, eqs (17)-(20), with Fossen's minus sign on C_X (SPEC 4).
+        """tau_wind, eqs (17)-(20), with Fossen's minus sign on C_X (SPEC 4)."""
+        return self.wind_load_rel(u, v, *self._rel(self.rot_wind, cpsi, spsi))
+
+    def wind_load_rel(self, u: Any, v: Any, c_rel: Any, s_rel: Any) -> tuple[Any, Any, Any]:
+        """tau_wind from c_rel, s_rel = cos, sin(beta_wind - psi).
 
         With the relative wind (u_rw, v_rw), V_rw^2 = u_rw^2 + v_rw^2 and
         gamma_rw = -atan2(v_rw, u_rw): cos(gamma) = u_rw / V_rw, sin(gamma) = -v_rw / V_rw,
@@ -273,16 +307,16 @@ class DisturbanceModel:
         paper's formula with the trigonometry of gamma folded out (one atan2, for C_N).
         """
         xp = self.xp
-        u_rw = u - (self.uw_c * cpsi + self.uw_s * spsi)
-        v_rw = v - (self.uw_s * cpsi - self.uw_c * spsi)
+        u_rw = u - self.V_w * c_rel
+        v_rw = v - self.V_w * s_rel
         V2 = u_rw * u_rw + v_rw * v_rw
         head = u_rw >= 0.0
-        s2 = u_rw * v_rw / xp.maximum(V2, _WIND_V2_FLOOR)  # -sin(2 gamma) / 2
-        den = 1.0 - xp.where(head, self.den_head, self.den_tail) * (s2 * s2)
+        s2 = u_rw * v_rw / xp.maximum(V2, self.v2_floor)  # -sin(2 gamma) / 2
+        den = self.one - xp.where(head, self.den_head, self.den_tail) * (s2 * s2)
         V_den = xp.sqrt(V2) / den
         X = xp.where(head, self.kX_head, self.kX_tail) * V_den * u_rw
         Y = self.kY * V_den * v_rw
-        N = self.kN * (xp.atan2(v_rw, u_rw) + _HALF_PI) * Y  # C_N = -slope (gamma - pi/2) C_Y
+        N = self.kN * (xp.atan2(v_rw, u_rw) + self.half_pi) * Y  # -slope (gamma - pi/2) C_Y
         return X, Y, N
 
     def wave_encounter_frequency(self, u: Any, v: Any, c_rel: Any) -> Any:
@@ -292,7 +326,7 @@ class DisturbanceModel:
 
     def wave_relative_angle(self, cpsi: Any, spsi: Any) -> tuple[Any, Any]:
         """cos, sin of beta_wave - psi."""
-        return self.cb_v * cpsi + self.sb_v * spsi, self.sb_v * cpsi - self.cb_v * spsi
+        return self._rel(self.rot_waves, cpsi, spsi)
 
     def wave_load(
         self, x_F2: Any, x_N2: Any, d_F: Any, d_N: Any, c_rel: Any, s_rel: Any

@@ -10,7 +10,8 @@ Components are floats (one vehicle) or (N,) arrays (a batch): see `usv_companion
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any, NamedTuple
 
 from sim_bridge.disturbances import DisturbanceModel, DisturbanceParams, HeldNoise
@@ -54,25 +55,41 @@ def coriolis_added_mass(
 
 @dataclass
 class PlantModel:
-    """Right-hand side of eq (8) plus the disturbance state equations, for one preset."""
+    """Right-hand side of eq (8) plus the disturbance state equations, for one preset.
+
+    `size` > 1 (a batch) stores every coefficient as an (N,) array (`xp.const`): numpy
+    multiplies two arrays faster than an array by a Python float. Coefficients may
+    already be per-vehicle arrays (campaign parameter uncertainty).
+    """
 
     vp: VehicleParams
     dist: DisturbanceModel
     xp: Namespace
+    size: int = 1
 
     def __post_init__(self) -> None:
-        vp = self.vp
-        self.lin = lin = LinearDampingFactors.from_hull(vp.hull)
+        vp, k = self.vp, partial(self.xp.const, size=self.size)
+        lin = LinearDampingFactors.from_hull(vp.hull)
         det = vp.m22 * vp.m33 - vp.m23 * vp.m32
         # Inverse of M (eq 3): block-diagonal surge, 2x2 sway-yaw block.
-        self.i11 = 1.0 / vp.m11
-        self.i22, self.i23 = vp.m33 / det, -vp.m23 / det
-        self.i32, self.i33 = -vp.m32 / det, vp.m22 / det
-        # Folded coefficients of eqs (4)-(5); (N,) arrays when a campaign perturbs vp.
-        self.c_vv = lin.k_Yv + vp.Y_vv  # Y_v + Y_v|v| |v_r| = (k_Yv + Y_v|v|) |v_r|
-        self.c_a13v = 2.0 * vp.Y_vdot  # C_A a13 = 2 Y_vdot v_r + (Y_rdot + N_vdot) r
-        self.c_a13r = vp.Y_rdot + vp.N_vdot
-        self.c_a23 = -vp.X_udot  # C_A a23 = -X_udot u_r
+        self.i11 = k(1.0 / vp.m11)
+        self.i22, self.i23 = k(vp.m33 / det), k(-vp.m23 / det)
+        self.i32, self.i33 = k(-vp.m32 / det), k(vp.m22 / det)
+        # Damping coefficients of eq (5) (SPEC 2: Y_v = k_Yv |v_r|, Y_r = k_Yr U, ...).
+        self.c_vv = k(lin.k_Yv + vp.Y_vv)  # Y_v + Y_v|v| |v_r| = (k_Yv + Y_v|v|) |v_r|
+        self.Y_vr, self.Y_rv, self.Y_rr = k(vp.Y_vr), k(vp.Y_rv), k(vp.Y_rr)
+        self.N_vv, self.N_vr, self.N_rv, self.N_rr = k(vp.N_vv), k(vp.N_vr), k(vp.N_rv), k(vp.N_rr)
+        self.k_Yr, self.k_Nv, self.k_Nr = k(lin.k_Yr), k(lin.k_Nv), k(lin.k_Nr)
+        sd = vp.surge_damping
+        self.surge_damping = replace(
+            sd, switch_speed=k(sd.switch_speed), X_u_low=k(sd.X_u_low),
+            X_uu_low=k(sd.X_uu_low), X_u_high=k(sd.X_u_high), X_uu_high=k(sd.X_uu_high),
+        )
+        # Coriolis (eq 4): C_A a13 = 2 Y_vdot v_r + (Y_rdot + N_vdot) r, a23 = -X_udot u_r
+        self.m = k(vp.m)
+        self.c_a13v = k(2.0 * vp.Y_vdot)
+        self.c_a13r = k(vp.Y_rdot + vp.N_vdot)
+        self.c_a23 = k(-vp.X_udot)
 
     def derivative(
         self, z: Sequence[Any], tau_u: Any, tau_r: Any, w: Sequence[Any]
@@ -83,36 +100,37 @@ class PlantModel:
         C_RB nu = (-m v r, m u r, 0) and C_A nu_r = (a13 r, a23 r, -a13 u_r - a23 v_r)
         (eq 4, x_G = y_G = 0), then nudot = M^-1 F (eq 8).
         """
-        xp, vp, lin, d = self.xp, self.vp, self.lin, self.dist
+        xp, d = self.xp, self.dist
         _x, _y, psi, u, v, r, V_c, x_F1, x_F2, x_N1, x_N2, d_F, d_N = z
         w_c, w_F1, w_F2, w_N1, w_N2 = w
         cpsi, spsi = xp.cos(psi), xp.sin(psi)
+        rot = d.rotations(cpsi, spsi)  # cos, sin(beta - psi) per distinct direction
         # Relative velocity (eq 10)
         if d.current_on:
-            u_c, v_c = d.current_velocity(V_c, cpsi, spsi)
+            u_c, v_c = d.current_velocity_rel(V_c, *rot[d.rot_current])
             u_r, v_r = u - u_c, v - v_c
         else:
             u_r, v_r = u, v
         # Damping -D(nu_r) nu_r (eq 5, SPEC 2): coefficient sums of each velocity
         au, av, ar = xp.abs(u_r), xp.abs(v_r), xp.abs(r)
         U_r = xp.sqrt(u_r * u_r + v_r * v_r)
-        X_u, X_uu = surge_damping_coefficients(vp.surge_damping, au, xp)
-        d_vv = self.c_vv * av + vp.Y_vr * ar  # Y_v + Y_v|v| |v_r| + Y_v|r| |r|
-        d_vr = lin.k_Yr * U_r + vp.Y_rv * av + vp.Y_rr * ar  # Y_r + Y_r|v| |v_r| + Y_r|r| |r|
-        d_rv = lin.k_Nv * U_r + vp.N_vv * av + vp.N_vr * ar  # N_v + N_v|v| |v_r| + N_v|r| |r|
-        d_rr = lin.k_Nr * U_r + vp.N_rv * av + vp.N_rr * ar  # N_r + N_r|v| |v_r| + N_r|r| |r|
+        X_u, X_uu = surge_damping_coefficients(self.surge_damping, au, xp)
+        d_vv = self.c_vv * av + self.Y_vr * ar  # Y_v + Y_v|v| |v_r| + Y_v|r| |r|
+        d_vr = self.k_Yr * U_r + self.Y_rv * av + self.Y_rr * ar  # Y_r + Y_r|v| |v_r| + ...
+        d_rv = self.k_Nv * U_r + self.N_vv * av + self.N_vr * ar  # N_v + N_v|v| |v_r| + ...
+        d_rr = self.k_Nr * U_r + self.N_rv * av + self.N_rr * ar  # N_r + N_r|v| |v_r| + ...
         # Coriolis (eq 4)
-        mr = vp.m * r
+        mr = self.m * r
         a13 = self.c_a13v * v_r + self.c_a13r * r
         a23 = self.c_a23 * u_r
         F_u = tau_u + mr * v - a13 * r + (X_u + X_uu * au) * u_r
         F_v = d_vv * v_r + d_vr * r - mr * u - a23 * r
         F_r = tau_r + a13 * u_r + a23 * v_r + d_rv * v_r + d_rr * r
         if d.wind_on:
-            Xw, Yw, Nw = d.wind_load(u, v, cpsi, spsi)
+            Xw, Yw, Nw = d.wind_load_rel(u, v, *rot[d.rot_wind])
             F_u, F_v, F_r = F_u + Xw, F_v + Yw, F_r + Nw
         if d.waves_on:
-            c_rel, s_rel = d.wave_relative_angle(cpsi, spsi)
+            c_rel, s_rel = rot[d.rot_waves]
             omega_e = d.wave_encounter_frequency(u, v, c_rel)
             we2, damp = omega_e * omega_e, d.two_lambda * omega_e
             dx_F2 = d.K_w * w_F1 - (we2 * x_F1 + damp * x_F2)
@@ -174,7 +192,9 @@ class Plant:
         if batch != (self.xp is NUMPY):
             raise ValueError("a batch of seeds needs the NUMPY namespace, one seed FLOAT")
         self.batch_size = len(seeds) if batch else 1  # type: ignore[arg-type]
-        self.model = PlantModel(vp, DisturbanceModel(dist, vp.wind_geometry, self.xp), self.xp)
+        size = self.batch_size if batch else 1
+        dmodel = DisturbanceModel(dist, vp.wind_geometry, self.xp, size)
+        self.model = PlantModel(vp, dmodel, self.xp, size)
         self.noise = HeldNoise(dist, seeds, batch)
         self.d_F_max = dist.waves.d_F_max
         self.d_N_max = dist.waves.d_N_max

@@ -35,7 +35,7 @@ def test_shipped_config_loads_and_every_key_is_commented() -> None:
     assert s.thrust_input.timeout_s == 1.0
     lines = default_sim_config_path().read_text().splitlines()
     keyed = [ln for ln in lines if ":" in ln and not ln.lstrip().startswith("#")]
-    assert all("#" in ln for ln in keyed if ln.strip() != "sim:"), [
+    assert all("#" in ln for ln in keyed), [
         ln for ln in keyed if "#" not in ln
     ]
 

@@ -14,10 +14,13 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from usv_companion.cli_util import UsageError, choice
 from usv_companion.config.loader import ConfigError
+
+if TYPE_CHECKING:  # the MAVLink modules load only when `serve` runs
+    from sim_bridge.vehicle.config import SimSettings
 
 PROG = "usv-sim serve"
 NO_GCS = "none"
@@ -39,6 +42,10 @@ def add_serve_parser(sub: Any) -> None:
     pace.add_argument("--speedup", type=float, metavar="X", help="X simulated s per wall s")
     pace.add_argument(
         "--lockstep", action="store_true", help="one physics step per ODOMETRY and command set"
+    )
+    p.add_argument(
+        "--start-paused", action="store_true",
+        help="hold the boat and its disturbances at t = 0 until it is first armed",
     )
     p.add_argument("--seed", type=int, help="disturbance noise seed")
     p.add_argument("--disturbances", metavar="PRESET", help="disturbance preset name")
@@ -62,7 +69,7 @@ def _parse_origin(text: str) -> tuple[float, float]:
     return lat, lon
 
 
-def apply_overrides(settings: Any, args: argparse.Namespace) -> Any:
+def apply_overrides(settings: SimSettings, args: argparse.Namespace) -> SimSettings:
     """The settings with the command-line options applied (validated like the file)."""
     from usv_companion.mavlink.link import parse_host_port
 
@@ -84,6 +91,8 @@ def apply_overrides(settings: Any, args: argparse.Namespace) -> Any:
         timing = replace(timing, pace="speedup", speedup=args.speedup)
     elif args.lockstep:
         timing = replace(timing, pace="lockstep")
+    if args.start_paused:
+        timing = replace(timing, start_paused=True)
     out = replace(settings, network=net, time=timing)
     if args.seed is not None:
         out = replace(out, seed=args.seed)

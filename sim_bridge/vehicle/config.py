@@ -108,6 +108,7 @@ class Timing:
     speedup: float
     physics_rate_hz: float
     max_catchup_s: float
+    start_paused: bool
 
     def validate(self) -> None:
         require_positive("speedup", self.speedup)
@@ -225,7 +226,8 @@ class SimSettings:
         """Default interval per streamed message id (None = off)."""
         out: dict[int, int | None] = {msg_id: None for msg_id in STREAMABLE.values()}
         for name, hz in self.streams.items():
-            out[STREAMABLE[name]] = int(round(US_PER_S / hz)) if hz > 0 and math.isfinite(hz) else None
+            on = hz > 0 and math.isfinite(hz)
+            out[STREAMABLE[name]] = int(round(US_PER_S / hz)) if on else None
         return out
 
 

@@ -7,6 +7,7 @@ a pymavlink UDP connection with bounded waits. Nothing here is used by the simul
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import select
@@ -28,6 +29,7 @@ LISTEN_RE = re.compile(r"listening on udp (?P<host>[^\s:]+):(?P<port>\d+)")
 GCS_IDS = (255, 190)  # MAVLink GCS convention: sysid 255, MAV_COMP_ID_MISSIONPLANNER
 COMPANION_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER (SPEC 9)
 POLL_S = 0.05
+INT32_MAX = 0x7FFFFFFF
 
 
 class SimProcess:
@@ -43,7 +45,8 @@ class SimProcess:
         self.output = ""
 
     def start(self) -> SimProcess:
-        cmd = [sys.executable, "-m", "sim_bridge.cli", "serve", "--listen", "127.0.0.1:0", *self.args]
+        listen = ["--listen", "127.0.0.1:0"]
+        cmd = [sys.executable, "-m", "sim_bridge.cli", "serve", *listen, *self.args]
         self.proc = subprocess.Popen(
             cmd, cwd=self.cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
         )
@@ -111,6 +114,11 @@ class MavPeer:
     def port(self) -> int:
         return int(self.conn.port.getsockname()[1])
 
+    def ensure_linked(self, timeout: float = 3.0) -> None:
+        """A udpin peer can only send once it has heard from the simulator: wait for that."""
+        if getattr(self.conn, "udp_server", False) and not self.conn.clients:
+            self.wait("HEARTBEAT", timeout=timeout)
+
     def recv(self, timeout: float) -> Any:
         return self.conn.recv_match(blocking=True, timeout=timeout)
 
@@ -159,11 +167,11 @@ class MavPeer:
         as_int: bool = False,
     ) -> Any:
         """Send COMMAND_LONG (or COMMAND_INT) and return its COMMAND_ACK."""
+        self.ensure_linked(timeout)
         p = [*params, *([0.0] * (7 - len(params)))]
-        if as_int:
-            self.mav.command_int_send(
-                *target, 0, command, 0, 0, p[0], p[1], p[2], p[3], int(p[4]), int(p[5]), p[6]
-            )
+        if as_int:  # NaN in param5/6 is INT32_MAX ("unset") in COMMAND_INT's integer fields
+            x, y = (int(q) if math.isfinite(q) else INT32_MAX for q in p[4:6])
+            self.mav.command_int_send(*target, 0, command, 0, 0, p[0], p[1], p[2], p[3], x, y, p[6])
         else:
             self.mav.command_long_send(*target, command, 0, *p)
         return self.wait("COMMAND_ACK", lambda m: m.command == command, timeout)

@@ -150,7 +150,9 @@ class Router:
         found = self._matching(target, target[0] == self.own[0], exclude=None)
         return found or self._all
 
-    def _matching(self, target: Ids, match_sys: bool, exclude: Address | None) -> tuple[Address, ...]:
+    def _matching(
+        self, target: Ids, match_sys: bool, exclude: Address | None
+    ) -> tuple[Address, ...]:
         ts, tc = target
         if ts == BROADCAST:
             return tuple(a for a in self._all if a != exclude)

@@ -19,11 +19,12 @@ MAVLink parsers and sequence numbers, and the clock:
 from __future__ import annotations
 
 import asyncio
-import math
 import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_bridge.vehicle.config import SimSettings
 from sim_bridge.vehicle.router import Router
@@ -40,6 +41,9 @@ HOUSEKEEPING_PERIOD_S = 0.1
 DECODERS_PER_PEER = 4
 """Parsers kept for addresses that are not peers (garbage senders) per allowed peer."""
 PERMILLE = 1000
+INVALID_SOURCE_SYSID = 0
+"""System id 0 means "broadcast" and is never a valid source."""
+MAVLink_unknown = mavlink.MAVLink_unknown
 
 
 @dataclass
@@ -173,15 +177,18 @@ class SimServer:
         before = dec.stats.rejected
         msgs = dec.decode(data)
         bad = dec.stats.rejected - before
-        if bad:
-            self.stats.malformed += bad
         for m in msgs:
+            if isinstance(m, MAVLink_unknown) or m.get_srcSystem() == INVALID_SOURCE_SYSID:
+                bad += 1  # unknown ids are not CRC-checked by pymavlink: unverifiable bytes
+                continue
             try:
                 self._route(m, addr, now)
             except Exception as exc:  # noqa: BLE001 - one bad message must not stop the boat
                 self.stats.internal_errors += 1
                 if self.stats.internal_errors == 1:
                     print(f"usv-sim serve: internal error on {m.get_type()}: {exc!r}", flush=True)
+        if bad:
+            self.stats.malformed += bad
         if self.waiting and self.vehicle.command_set_complete:
             self._end_wait()
 
@@ -195,7 +202,8 @@ class SimServer:
         return dec
 
     def _route(self, m: Message, addr: Address, now: float) -> None:
-        d = self.router.receive(addr, (m.get_srcSystem(), m.get_srcComponent()), message_target(m), now)
+        src = (m.get_srcSystem(), m.get_srcComponent())
+        d = self.router.receive(addr, src, message_target(m), now)
         if d.forward:
             raw = bytes(m.get_msgbuf())
             for a in d.forward:
@@ -336,7 +344,3 @@ async def serve(
         server.close()
     return server
 
-
-def wall_ratio(vehicle: SimVehicle, wall_s: float) -> float:
-    """Simulated seconds per wall second over a run (for the exit summary)."""
-    return vehicle.t / wall_s if wall_s > 0 else math.nan

@@ -139,7 +139,19 @@ MAX_LAT_E7 = 90 * 10**7
 MAX_LON_E7 = 180 * 10**7
 
 Params = tuple[float, float, float, float, float, float, float]
-CommandHandler = Callable[[Params, bool, Message, float], tuple[int, list[Out]]]
+
+
+class Call(NamedTuple):
+    """One COMMAND_LONG / COMMAND_INT being executed."""
+
+    p: Params  # param1..param7 (COMMAND_INT: x, y as floats, z)
+    is_int: bool
+    msg: Message
+    wall_now: float
+
+
+Result = tuple[int, list["Out"]]
+CommandHandler = Callable[[Call], Result]
 
 
 def _is_int(x: float) -> bool:
@@ -205,6 +217,7 @@ class SimVehicle:
         self.mission_complete = False
         self.streams = StreamTable(settings.stream_interval_us(), order=(MSG_ID_ODOMETRY,))
         self.k = 0
+        self.frozen = settings.time.start_paused  # physics held until first armed
         self.armed = False
         self.mode = RoverMode[settings.initial_mode]
         self.applied_pwm = (self.inputs.neutral, self.inputs.neutral)
@@ -288,7 +301,10 @@ class SimVehicle:
         pwm = self.inputs.output_pwm(self._command_clock(wall_now), self.thrusters_enabled)
         self.applied_pwm = pwm
         tau_u, tau_r = self.alloc.forces(*self.inputs.thrusts(pwm))
-        self.plant.step(self.dt, tau_u, tau_r)
+        if self.frozen and self.armed:
+            self.frozen = False
+        if not self.frozen:
+            self.plant.step(self.dt, tau_u, tau_r)
         self.k += 1
         out: list[Message] = []
         if self.mode == RoverMode.AUTO and self.mission.items and not self.mission_complete:
@@ -359,7 +375,7 @@ class SimVehicle:
         if handler is None:
             self.stats.commands_unsupported += 1
             return [self._ack(msg, command, UNSUPPORTED)]
-        result, extra = handler(params, is_int, msg, wall_now)
+        result, extra = handler(Call(params, is_int, msg, wall_now))
         return [self._ack(msg, command, result), *extra]
 
     def _ack(self, msg: Message, command: int, result: int) -> Out:
@@ -372,9 +388,9 @@ class SimVehicle:
 
     # ----------------------------------------------------------------- commands
 
-    def _cmd_arm(self, p: Params, is_int: bool, msg: Message, wall_now: float) -> tuple[int, list[Out]]:
-        arm = p[0]
-        if arm not in (0.0, 1.0) or not (p[1] in (0.0, FORCE_ARM_MAGIC) or math.isnan(p[1])):
+    def _cmd_arm(self, c: Call) -> Result:
+        arm = c.p[0]
+        if arm not in (0.0, 1.0) or not (c.p[1] in (0.0, FORCE_ARM_MAGIC) or math.isnan(c.p[1])):
             return DENIED, []
         want = arm == 1.0
         if want == self.armed:
@@ -384,10 +400,10 @@ class SimVehicle:
             self.inputs.reset()  # a command sent while disarmed never drives the boat
         return ACCEPTED, [Out(self._statustext("Arming motors" if want else "Disarming motors"))]
 
-    def _cmd_set_mode(self, p: Params, is_int: bool, msg: Message, wall_now: float) -> tuple[int, list[Out]]:
-        return self._set_mode(p[0], p[1])
+    def _cmd_set_mode(self, c: Call) -> Result:
+        return self._set_mode(c.p[0], c.p[1])
 
-    def _set_mode(self, base_mode: float, custom_mode: float) -> tuple[int, list[Out]]:
+    def _set_mode(self, base_mode: float, custom_mode: float) -> Result:
         """Only custom modes (as ArduPilot); the SAFETY_ARMED bit is ignored (use ARM_DISARM)."""
         if not _is_int(base_mode) or not 0 <= base_mode <= BASE_MODE_MAX:
             return DENIED, []
@@ -409,10 +425,10 @@ class SimVehicle:
         self._sync_mission_state()
         return [Out(self._statustext(f"Mode {mode.name}"))]
 
-    def _cmd_mission_start(self, p: Params, is_int: bool, msg: Message, wall_now: float) -> tuple[int, list[Out]]:
+    def _cmd_mission_start(self, c: Call) -> Result:
         """param1 first item (made current); param2 last item is not used (nothing is flown)."""
         n = len(self.mission.items)
-        first, last = p[0], p[1]
+        first, last = c.p[0], c.p[1]
         if not _is_int(first) or first < 0 or not math.isfinite(last):
             return DENIED, []
         if n == 0:
@@ -427,11 +443,9 @@ class SimVehicle:
         self._mission_events()
         return ACCEPTED, out
 
-    def _cmd_set_mission_current(
-        self, p: Params, is_int: bool, msg: Message, wall_now: float
-    ) -> tuple[int, list[Out]]:
+    def _cmd_set_mission_current(self, c: Call) -> Result:
         """param1 seq (-1: keep), param2 reset (0/1); FAILED when out of range (common.xml)."""
-        seq, reset = p[0], p[1]
+        seq, reset = c.p[0], c.p[1]
         if not _is_int(seq) or seq < -1 or reset not in (0.0, 1.0):
             return DENIED, []
         n = len(self.mission.items)
@@ -448,10 +462,8 @@ class SimVehicle:
         self._mission_events()
         return ACCEPTED, out
 
-    def _cmd_set_message_interval(
-        self, p: Params, is_int: bool, msg: Message, wall_now: float
-    ) -> tuple[int, list[Out]]:
-        msg_id, interval = p[0], p[1]
+    def _cmd_set_message_interval(self, c: Call) -> Result:
+        msg_id, interval = c.p[0], c.p[1]
         if not _is_int(msg_id) or not self.streams.knows(int(msg_id)):
             return DENIED, []
         if not math.isfinite(interval) or interval < INTERVAL_DISABLED:
@@ -465,55 +477,47 @@ class SimVehicle:
             message_id=max(mid, 0) & UINT16_MAX, interval_us=self.streams.message_interval(mid)
         )
 
-    def _cmd_get_message_interval(
-        self, p: Params, is_int: bool, msg: Message, wall_now: float
-    ) -> tuple[int, list[Out]]:
-        if not _is_int(p[0]) or p[0] < 0:
+    def _cmd_get_message_interval(self, c: Call) -> Result:
+        if not _is_int(c.p[0]) or c.p[0] < 0:
             return DENIED, []
-        return ACCEPTED, [Out(self._interval_message(p[0]), requester_only=True)]
+        return ACCEPTED, [Out(self._interval_message(c.p[0]), requester_only=True)]
 
-    def _cmd_request_message(
-        self, p: Params, is_int: bool, msg: Message, wall_now: float
-    ) -> tuple[int, list[Out]]:
+    def _cmd_request_message(self, c: Call) -> Result:
         """One instance of a message (after the ACK). param7: 0/1 requester, 2 broadcast
         (NaN is read as 0, the default)."""
-        msg_id, target = p[0], (0.0 if math.isnan(p[6]) else p[6])
+        msg_id, target = c.p[0], (0.0 if math.isnan(c.p[6]) else c.p[6])
         if not _is_int(msg_id) or target not in RESPONSE_TARGETS:
             return DENIED, []
         only_requester = target != RESPONSE_TARGET_BROADCAST
         if int(msg_id) == MSG_ID_MESSAGE_INTERVAL:
-            if not _is_int(p[1]) or p[1] < 0:
+            if not _is_int(c.p[1]) or c.p[1] < 0:
                 return DENIED, []
-            return ACCEPTED, [Out(self._interval_message(p[1]), only_requester)]
+            return ACCEPTED, [Out(self._interval_message(c.p[1]), only_requester)]
         builder = self._builders.get(int(msg_id))
         if builder is None:
             return DENIED, []
         return ACCEPTED, [Out(builder(), only_requester)]
 
-    def _cmd_request_capabilities(
-        self, p: Params, is_int: bool, msg: Message, wall_now: float
-    ) -> tuple[int, list[Out]]:
+    def _cmd_request_capabilities(self, c: Call) -> Result:
         return ACCEPTED, [Out(self._autopilot_version(), requester_only=True)]
 
-    def _cmd_get_home(self, p: Params, is_int: bool, msg: Message, wall_now: float) -> tuple[int, list[Out]]:
+    def _cmd_get_home(self, c: Call) -> Result:
         return ACCEPTED, [Out(self._home_position(), requester_only=True)]
 
-    def _cmd_set_servo(self, p: Params, is_int: bool, msg: Message, wall_now: float) -> tuple[int, list[Out]]:
-        result = self.inputs.set_servo(p[0], p[1], self._command_clock(wall_now))
-        if result == ACCEPTED and int(p[0]) in self.servo_numbers:
-            self.last_thrust_command_wall = wall_now
+    def _cmd_set_servo(self, c: Call) -> Result:
+        result = self.inputs.set_servo(c.p[0], c.p[1], self._command_clock(c.wall_now))
+        if result == ACCEPTED and int(c.p[0]) in self.servo_numbers:
+            self.last_thrust_command_wall = c.wall_now
         return result, []
 
-    def _cmd_set_actuator(
-        self, p: Params, is_int: bool, msg: Message, wall_now: float
-    ) -> tuple[int, list[Out]]:
-        values = list(p[:ACTUATORS_PER_SET])
-        if is_int:  # COMMAND_INT: param5/6 scaled by 1e7, INT32_MAX = ignore (common.xml)
+    def _cmd_set_actuator(self, c: Call) -> Result:
+        values = list(c.p[:ACTUATORS_PER_SET])
+        if c.is_int:  # COMMAND_INT: param5/6 scaled by 1e7, INT32_MAX = ignore (common.xml)
             for i in (4, 5):
                 values[i] = math.nan if values[i] == INT32_MAX else values[i] / COMMAND_INT_SCALE
-        result = self.inputs.set_actuators(values, p[6], self._command_clock(wall_now))
-        if result == ACCEPTED and p[6] == 0:
-            self.last_thrust_command_wall = wall_now
+        result = self.inputs.set_actuators(values, c.p[6], self._command_clock(c.wall_now))
+        if result == ACCEPTED and c.p[6] == 0:
+            self.last_thrust_command_wall = c.wall_now
         return result, []
 
     # ----------------------------------------------------------------- missions

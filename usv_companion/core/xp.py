@@ -94,6 +94,11 @@ class FloatNamespace:
         return float(value)
 
     @staticmethod
+    def const(value: Any, size: int = 1) -> Any:
+        """A model constant as stored for this backend: unchanged on floats."""
+        return value
+
+    @staticmethod
     def asarray(x: Any) -> Any:
         return x
 
@@ -137,6 +142,17 @@ class NumpyNamespace:
     @staticmethod
     def full(value: float, like: Any) -> np.ndarray:
         return np.full(np.shape(like), float(value))
+
+    @staticmethod
+    def const(value: Any, size: int = 1) -> Any:
+        """A model constant broadcast to (size,) for a batch (a per-vehicle array stays one).
+
+        numpy multiplies two (N,) arrays about 1.5x faster than an array by a Python float
+        (no scalar conversion), and a model step is mostly such products. size 1 keeps it.
+        """
+        if size <= 1 and np.ndim(value) == 0:
+            return value
+        return np.array(np.broadcast_to(np.asarray(value, dtype=float), (size,)))
 
     @staticmethod
     def asarray(x: Any) -> np.ndarray:

@@ -95,7 +95,10 @@ class Decoder:
             return []
         out = []
         for m in msgs:
-            if m.get_type() == "BAD_DATA":
+            kind = m.get_type()
+            # BAD_DATA: CRC/length errors; UNKNOWN_n: ids outside the dialect, whose CRC
+            # pymavlink cannot check, so they are as untrustworthy as random bytes.
+            if kind == "BAD_DATA" or kind.startswith("UNKNOWN_") or m.get_srcSystem() == 0:
                 self.stats.bad_frames += 1
                 continue
             out.append(m)

@@ -1,0 +1,105 @@
+"""A seeded UDP impairment proxy (loss, delay, jitter, duplication, reordering, blackout).
+
+Sits between a MAVLink peer and the simulator on loopback, like `tc netem` would on a
+real link, so tests can check that the companion tracks through a lossy radio and that
+its failsafes fire and clear. Both directions are impaired independently.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import random
+from dataclasses import dataclass
+
+Address = tuple[str, int]
+
+
+@dataclass(frozen=True)
+class Impairment:
+    loss: float = 0.0  # probability a datagram is dropped
+    delay_s: float = 0.0  # mean one-way delay
+    jitter_s: float = 0.0  # uniform +/- around the delay (reorders when > the packet gap)
+    duplicate: float = 0.0  # probability a datagram is sent twice
+    reorder: float = 0.0  # probability a datagram is held back an extra delay_s
+
+    def validate(self) -> None:
+        for k in ("loss", "duplicate", "reorder"):
+            v = getattr(self, k)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"{k} must be in [0, 1], got {v}")
+        if self.delay_s < 0 or self.jitter_s < 0 or self.jitter_s > self.delay_s:
+            raise ValueError("need 0 <= jitter_s <= delay_s")
+
+
+class _Side(asyncio.DatagramProtocol):
+    def __init__(self, proxy: ImpairmentProxy, upstream_side: bool) -> None:
+        self.proxy = proxy
+        self.upstream_side = upstream_side
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def datagram_received(self, data: bytes, addr: tuple) -> None:
+        self.proxy._received(data, (addr[0], addr[1]), self.upstream_side)
+
+    def error_received(self, exc: Exception) -> None:
+        pass
+
+
+class ImpairmentProxy:
+    """Clients send to `listen`; the proxy forwards to `upstream` and back."""
+
+    def __init__(self, listen: Address, upstream: Address, impairment: Impairment,
+                 seed: int = 0) -> None:
+        impairment.validate()
+        self.listen, self.upstream = listen, upstream
+        self.imp = impairment
+        self.rng = random.Random(seed)
+        self.client: Address | None = None
+        self._front: _Side | None = None
+        self._back: _Side | None = None
+        self.blackout_until = 0.0
+        self.stats = {"forwarded": 0, "dropped": 0, "duplicated": 0}
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        _, self._front = await loop.create_datagram_endpoint(
+            lambda: _Side(self, False), local_addr=self.listen)
+        _, self._back = await loop.create_datagram_endpoint(
+            lambda: _Side(self, True), remote_addr=self.upstream)
+        sock = self._front.transport.get_extra_info("sockname")  # type: ignore[union-attr]
+        self.listen = (sock[0], sock[1])
+
+    def close(self) -> None:
+        for side in (self._front, self._back):
+            if side is not None and side.transport is not None:
+                side.transport.close()
+
+    def blackout(self, seconds: float) -> None:
+        """Drop everything, both ways, for `seconds` from now."""
+        self.blackout_until = asyncio.get_running_loop().time() + seconds
+
+    def _received(self, data: bytes, addr: Address, from_upstream: bool) -> None:
+        loop = asyncio.get_running_loop()
+        if not from_upstream:
+            self.client = addr
+        if loop.time() < self.blackout_until or self.rng.random() < self.imp.loss:
+            self.stats["dropped"] += 1
+            return
+        copies = 2 if self.rng.random() < self.imp.duplicate else 1
+        if copies == 2:
+            self.stats["duplicated"] += 1
+        for _ in range(copies):
+            d = self.imp.delay_s + self.rng.uniform(-self.imp.jitter_s, self.imp.jitter_s)
+            if self.rng.random() < self.imp.reorder:
+                d += self.imp.delay_s
+            loop.call_later(max(d, 0.0), self._send, data, from_upstream)
+
+    def _send(self, data: bytes, from_upstream: bool) -> None:
+        self.stats["forwarded"] += 1
+        if from_upstream:
+            if self.client is not None and self._front is not None and self._front.transport:
+                self._front.transport.sendto(data, self.client)
+        elif self._back is not None and self._back.transport is not None:
+            self._back.transport.sendto(data)
