@@ -59,7 +59,7 @@ class ImpairmentProxy:
         self.client: Address | None = None
         self._front: _Side | None = None
         self._back: _Side | None = None
-        self.blackout_until = 0.0
+        self.blackout_until = {True: 0.0, False: 0.0}  # keyed by "from upstream"
         self.stats = {"forwarded": 0, "dropped": 0, "duplicated": 0}
 
     async def start(self) -> None:
@@ -76,15 +76,21 @@ class ImpairmentProxy:
             if side is not None and side.transport is not None:
                 side.transport.close()
 
-    def blackout(self, seconds: float) -> None:
-        """Drop everything, both ways, for `seconds` from now."""
-        self.blackout_until = asyncio.get_running_loop().time() + seconds
+    def blackout(self, seconds: float, direction: str = "both") -> None:
+        """Drop everything for `seconds` from now: "both" ways, only "down" (upstream to
+        client, e.g. the vehicle's odometry) or only "up" (client to upstream)."""
+        until = asyncio.get_running_loop().time() + seconds
+        if direction in ("both", "down"):
+            self.blackout_until[True] = until
+        if direction in ("both", "up"):
+            self.blackout_until[False] = until
 
     def _received(self, data: bytes, addr: Address, from_upstream: bool) -> None:
         loop = asyncio.get_running_loop()
         if not from_upstream:
             self.client = addr
-        if loop.time() < self.blackout_until or self.rng.random() < self.imp.loss:
+        blocked = loop.time() < self.blackout_until[from_upstream]
+        if blocked or self.rng.random() < self.imp.loss:
             self.stats["dropped"] += 1
             return
         copies = 2 if self.rng.random() < self.imp.duplicate else 1

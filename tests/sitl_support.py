@@ -1,0 +1,106 @@
+"""Closed-loop SITL fixtures: the real `usv-sim serve` process, the companion service
+in this process (so tests can look inside it), an operator link, optionally the
+impairment proxy between companion and simulator. All on 127.0.0.1."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import replace
+from typing import Any
+
+from sim_bridge.netem import Impairment, ImpairmentProxy
+from sim_bridge.vehicle.harness import SimProcess
+from usv_companion.config.companion import ROVER_MODES, load_companion
+from usv_companion.mavlink.link import LinkUrl
+from usv_companion.mavlink.mission_items import MissionItem
+from usv_companion.service.operator import Operator
+from usv_companion.service.runner import CompanionService
+
+VEHICLE = (1, 1)
+COMPANION = (1, 191)
+LOCAL_NED = 1
+NAV_WAYPOINT = 16
+CHANGE_SPEED = 178
+
+
+def straight_mission(length_m: float = 12.0, speed: float = 0.6, east: float = 0.0):
+    """A short local-NED mission: north from (0, east) at `speed`."""
+    return [
+        MissionItem(0, LOCAL_NED, CHANGE_SPEED, param1=1.0, param2=speed, param3=-1.0),
+        MissionItem(1, LOCAL_NED, NAV_WAYPOINT, x=0, y=int(east * 1e4)),
+        MissionItem(2, LOCAL_NED, NAV_WAYPOINT, x=int(length_m / 2 * 1e4), y=int(east * 1e4)),
+        MissionItem(3, LOCAL_NED, NAV_WAYPOINT, x=int(length_m * 1e4), y=int(east * 1e4)),
+    ]
+
+
+class Sitl:
+    def __init__(self, sim_args: list[str], impairment: Impairment | None = None,
+                 proxy_seed: int = 0, **settings: Any) -> None:
+        self.sim = SimProcess(["--gcs", "none", *sim_args])
+        self.impairment = impairment
+        self.proxy_seed = proxy_seed
+        self.settings = settings
+        self.sent: list[tuple[float, Any]] = []
+        self.proxy: ImpairmentProxy | None = None
+
+    async def __aenter__(self) -> Sitl:
+        self.sim.start()
+        port = self.sim.port
+        if self.impairment is not None:
+            self.proxy = ImpairmentProxy(("127.0.0.1", 0), ("127.0.0.1", port), self.impairment,
+                                         self.proxy_seed)
+            await self.proxy.start()
+            port = self.proxy.listen[1]
+        cfg = load_companion()
+        cfg = replace(cfg, settings=replace(cfg.settings, link=f"udpout:127.0.0.1:{port}",
+                                            **self.settings))
+        self.service = CompanionService(cfg)
+        inner = self.service.send
+
+        def recording_send(msgs):
+            now = time.monotonic()
+            self.sent.extend((now, m) for m in msgs)
+            inner(msgs)
+
+        self.service.send = recording_send  # type: ignore[method-assign]
+        self.stop = asyncio.Event()
+        self.task = asyncio.create_task(self.service.run(self.stop))
+        self.op = Operator(LinkUrl("udpout", "127.0.0.1", self.sim.port))
+        await self.op.open()
+        await self.op.wait_heartbeat(VEHICLE, 10.0)
+        return self
+
+    async def __aexit__(self, *exc: Any) -> None:
+        self.stop.set()
+        await asyncio.wait_for(self.task, 10.0)
+        self.op.close()
+        if self.proxy is not None:
+            self.proxy.close()
+        self.sim.stop()
+
+    @property
+    def core(self):
+        return self.service.core
+
+    async def until(self, cond, timeout: float, what: str) -> float:
+        t0 = time.monotonic()
+        while not cond():
+            if time.monotonic() - t0 > timeout:
+                raise AssertionError(f"timed out waiting for {what}: {self.core.events[-5:]}")
+            await asyncio.sleep(0.01)
+        return time.monotonic() - t0
+
+    async def engage(self, items, target=VEHICLE) -> None:
+        result, text = await self.op.upload(items, target)
+        assert result == 0, text
+        source = "autopilot" if target == VEHICLE else "companion"
+        await self.until(lambda: self.core.mission_source == source, 15.0, "mission mirrored")
+        assert await self.op.arm(VEHICLE, True) == 0
+        assert await self.op.set_mode(VEHICLE, ROVER_MODES["GUIDED"]) == 0
+        await self.until(lambda: self.core.engaged, 10.0, "engagement")
+
+    def thrust_commands(self, since: float = 0.0) -> list[tuple[float, Any]]:
+        kinds = ("RC_CHANNELS_OVERRIDE", "COMMAND_LONG")
+        return [(t, m) for t, m in self.sent if t >= since and m.get_type() in kinds
+                and (m.get_type() != "COMMAND_LONG" or m.command in (183, 187))]
