@@ -36,7 +36,8 @@ def straight_mission(length_m: float = 12.0, speed: float = 0.6, east: float = 0
 
 class Sitl:
     def __init__(self, sim_args: list[str], impairment: Impairment | None = None,
-                 proxy_seed: int = 0, **settings: Any) -> None:
+                 proxy_seed: int = 0, log_dir: str = "", **settings: Any) -> None:
+        self.log_dir = log_dir
         self.sim = SimProcess(["--gcs", "none", *sim_args])
         self.impairment = impairment
         self.proxy_seed = proxy_seed
@@ -53,8 +54,9 @@ class Sitl:
             await self.proxy.start()
             port = self.proxy.listen[1]
         cfg = load_companion()
+        logs = replace(cfg.settings.logs, dir=self.log_dir)
         cfg = replace(cfg, settings=replace(cfg.settings, link=f"udpout:127.0.0.1:{port}",
-                                            **self.settings))
+                                            logs=logs, **self.settings))
         self.service = CompanionService(cfg)
         inner = self.service.send
 
