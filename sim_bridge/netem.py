@@ -61,6 +61,7 @@ class ImpairmentProxy:
         self._back: _Side | None = None
         self.blackout_until = {True: 0.0, False: 0.0}  # keyed by "from upstream"
         self.stats = {"forwarded": 0, "dropped": 0, "duplicated": 0}
+        self.closed = False
 
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
@@ -72,6 +73,7 @@ class ImpairmentProxy:
         self.listen = (sock[0], sock[1])
 
     def close(self) -> None:
+        self.closed = True
         for side in (self._front, self._back):
             if side is not None and side.transport is not None:
                 side.transport.close()
@@ -103,6 +105,8 @@ class ImpairmentProxy:
             loop.call_later(max(d, 0.0), self._send, data, from_upstream)
 
     def _send(self, data: bytes, from_upstream: bool) -> None:
+        if self.closed:
+            return
         self.stats["forwarded"] += 1
         if from_upstream:
             if self.client is not None and self._front is not None and self._front.transport:

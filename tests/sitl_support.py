@@ -97,7 +97,7 @@ class Sitl:
         result, text = await self.op.upload(items, target)
         assert result == 0, text
         source = "autopilot" if target == VEHICLE else "companion"
-        await self.until(lambda: self.core.mission_source == source, 15.0, "mission mirrored")
+        await self.until(lambda: self.core.mission_source == source, 30.0, "mission mirrored")
         assert await self.op.arm(VEHICLE, True) == 0
         assert await self.op.set_mode(VEHICLE, ROVER_MODES["GUIDED"]) == 0
         await self.until(lambda: self.core.engaged, 10.0, "engagement")

@@ -44,6 +44,11 @@ def _wrap_float(a: float) -> float:
     return a - TWO_PI * math.ceil((a - math.pi) / TWO_PI)
 
 
+def _clip_numpy(x: Any, lo: Any, hi: Any) -> np.ndarray:
+    """np.clip's values (NaN stays NaN) in two ufunc calls, without np.clip's overhead."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 def _wrap_numpy(a: np.ndarray) -> np.ndarray:
     return a - TWO_PI * np.ceil((a - math.pi) / TWO_PI)
 
@@ -120,7 +125,7 @@ class NumpyNamespace:
     ceil = staticmethod(np.ceil)
     sign = staticmethod(np.sign)
     where = staticmethod(np.where)
-    clip = staticmethod(np.clip)
+    clip = staticmethod(_clip_numpy)
     minimum = staticmethod(np.minimum)
     maximum = staticmethod(np.maximum)
     wrap = staticmethod(_wrap_numpy)

@@ -54,6 +54,8 @@ US_PER_S = 1e6
 DEGE7 = 1e7
 MAX_LAT, MAX_LON = 90.0, 180.0
 PARAM_STATE_FILE = "params.yaml"
+NO_MISSION_TOTAL = 65535  # MISSION_CURRENT.total when the autopilot has no mission
+MIRROR_RETRY_S = 2.0  # a failed or outdated mirror is retried at most this often
 MISSION_STATE_FILE = "mission.yaml"
 MS_PER_S = 1000.0
 REJECTION_REPORT_S = 10.0  # at most one STATUSTEXT summary of rejected input this often
@@ -118,7 +120,8 @@ class CompanionCore:
         )
         self.mirror: MissionClient | None = None
         self.mirror_wanted = m.mirror_vehicle
-        self.vehicle_mission_total: int | None = None
+        self.vehicle_mission_total: int | None = None  # items in the last mirrored mission
+        self.last_mirror_start = -math.inf
         # Autopilot status
         self.armed = False
         self.custom_mode: int | None = None
@@ -289,7 +292,9 @@ class CompanionCore:
                 return out
             if kind == "MISSION_CURRENT":
                 total = int(getattr(msg, "total", 0))
-                if self.mirror_wanted and self.vehicle_mission_total not in (None, total):
+                total = 0 if total == NO_MISSION_TOTAL else total
+                stale = self.vehicle_mission_total != total
+                if self.mirror_wanted and stale and now - self.last_mirror_start > MIRROR_RETRY_S:
                     out += self._start_mirror(now)
                 return out
             mission_reply = kind.startswith("MISSION_") and self._addressed_to_us(msg)
@@ -342,6 +347,7 @@ class CompanionCore:
     def _start_mirror(self, now: float) -> list[Message]:
         if self.mirror is not None and self.mirror.busy:
             return []
+        self.last_mirror_start = now
         m = self.s.mission
         self.mirror = MissionClient(
             self.s.sysid, self.s.compid, *self.autopilot, timeout_s=m.protocol_timeout_s,

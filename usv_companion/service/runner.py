@@ -65,6 +65,7 @@ class CompanionService:
         self.tlog: TlogWriter | None = None
         self.csv: TickCsv | None = None
         self.faults: list[tuple[str, float, float]] = []  # (kind, at, seconds): testing aid
+        self.stopping = False
 
     def _open_logs(self) -> None:
         lg = self.cfg.settings.logs
@@ -105,6 +106,8 @@ class CompanionService:
 
     # ------------------------------------------------------------------ input
     def _on_datagram(self, data: bytes, addr: Address) -> None:
+        if self.stopping:
+            return
         dec = self.decoders.get(addr)
         if dec is None:
             dec = self.decoders[addr] = Decoder(signing=self.signing)
@@ -168,6 +171,8 @@ class CompanionService:
         if self._timer is not None:
             self._timer.cancel()
             self._timer = None
+        if self.stopping:
+            return
         now = self.clock()
         if self.record_ticks:
             self.tick_times.append(now)
@@ -199,6 +204,7 @@ class CompanionService:
         try:
             await stop.wait()
         finally:
+            self.stopping = True  # no more ticks: nothing may follow the neutral command
             housekeeping.cancel()
             if self._timer is not None:
                 self._timer.cancel()
