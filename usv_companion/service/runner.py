@@ -1,10 +1,14 @@
 """The asyncio shell around `CompanionCore`: bytes in and out, clocks, nothing else.
 
-Realtime timing: a fixed-rate tick on the monotonic clock whose phase is pulled
-(a slow phase-locked loop) to just after the odometry arrivals, so a sample is used
-within a fraction of a millisecond of arriving; if samples stop, the timer keeps
-ticking (and the core's failsafe commands neutral). Odometry timing: one tick per
-accepted sample, timed by the samples' own timestamps (lockstep SITL, speed-up).
+Realtime timing: a fixed-rate tick on the monotonic clock. Its phase is pulled by a slow
+phase-locked loop to `PLL_LEAD_S` after the odometry arrivals, so each sample is used
+about a millisecond after it arrives; the period itself stays fixed (a sample never
+triggers a tick). asyncio's timers wake up to 1 ms late (epoll rounds its timeout up to
+whole milliseconds), so the timer is set `TIMER_EARLY_S` before the deadline and the
+callback sleeps the remaining fraction of a millisecond: the loop is blocked for under
+1 ms per tick, no CPU is spun. If samples stop, the timer keeps ticking (and the core's
+failsafe commands neutral). Odometry timing: one tick per accepted sample, timed by the
+samples' own timestamps (lockstep SITL, speed-up).
 """
 
 from __future__ import annotations
@@ -26,10 +30,10 @@ from usv_companion.service.sdnotify import Notifier
 log = logging.getLogger("usv_companion")
 
 HOUSEKEEPING_HZ = 20.0
-PLL_GAIN = 0.2  # fraction of the phase error corrected per sample
-PLL_MAX_SLEW_S = 0.0005  # at most this much phase correction per sample
-PLL_LEAD_S = 0.0003  # aim ticks this long after the sample arrival
-EARLY_WINDOW_S = 0.002  # a sample this close before a deadline triggers the tick at once
+PLL_GAIN = 0.05  # fraction of the phase error corrected per sample
+PLL_MAX_SLEW_S = 0.0002  # at most this much phase correction per sample
+PLL_LEAD_S = 0.0012  # aim ticks this long after the (jittery) sample arrivals
+TIMER_EARLY_S = 0.0015  # wake this early, then sleep to the deadline
 SHUTDOWN_FLUSH_S = 0.05
 
 
@@ -59,6 +63,7 @@ class CompanionService:
         self.record_ticks = False
         self.latencies: list[float] = []  # sample arrival -> command sent, odometry timing
         self._arrival = 0.0
+        self._fresh = False
         self.sent_messages = 0
         self.notifier = Notifier()
         self._next_watchdog = 0.0
@@ -128,13 +133,11 @@ class CompanionService:
             self.latencies.append(self.clock() - now)
             return
         # Pull the tick grid so that arrivals land PLL_LEAD_S before a deadline.
+        self._arrival, self._fresh = now, True
         P = self.period
         err = (now + PLL_LEAD_S) - self.deadline
         err = (err + 0.5 * P) % P - 0.5 * P
         self.deadline += max(-PLL_MAX_SLEW_S, min(PLL_MAX_SLEW_S, PLL_GAIN * err))
-        if 0.0 <= self.deadline - now <= EARLY_WINDOW_S:
-            self._arrival = now
-            self._fire()
 
     # ------------------------------------------------------------------ ticks
     def _safe_tick(self, now: float) -> None:
@@ -174,12 +177,16 @@ class CompanionService:
         if self.stopping:
             return
         now = self.clock()
+        if now < self.deadline:
+            time.sleep(self.deadline - now)  # < TIMER_EARLY_S: sub-millisecond precision
+            now = self.clock()
         if self.record_ticks:
             self.tick_times.append(now)
         self._safe_tick(now)
-        if self._arrival:
+        if self._fresh:
             self.latencies.append(self.clock() - self._arrival)
-            self._arrival = 0.0
+            self._fresh = False
+        self._fresh = False
         self.deadline += self.period
         if self.deadline < now:  # we fell behind (loop stalled): skip, do not burst
             self.deadline = now + self.period
@@ -188,7 +195,7 @@ class CompanionService:
     def _schedule(self) -> None:
         loop = asyncio.get_running_loop()
         # call_at uses the loop clock (time.monotonic), the same as self.clock by default
-        self._timer = loop.call_at(self.deadline, self._fire)
+        self._timer = loop.call_at(self.deadline - TIMER_EARLY_S, self._fire)
 
     # ------------------------------------------------------------------ main
     async def run(self, stop: asyncio.Event) -> int:
