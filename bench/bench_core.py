@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
+import math
 import os
 import platform
 import resource
@@ -36,7 +37,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -111,6 +112,17 @@ def _timed(fn: Callable[..., Any], totals: dict[str, float], name: str) -> Calla
     return wrapper
 
 
+def _rusage_at_first_call(fn: Callable[..., Any], marks: dict[str, Any]) -> Callable[..., Any]:
+    """fn, noting getrusage() when it is first called (the start of the closed loop)."""
+
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if "first" not in marks:
+            marks["first"] = resource.getrusage(resource.RUSAGE_SELF)
+        return fn(*args, **kwargs)
+
+    return wrapper
+
+
 @contextmanager
 def instrumented(level: str | None) -> Iterator[dict[str, float]]:
     """Wrap the real methods with a clock for the duration of the block; yield the totals."""
@@ -140,16 +152,40 @@ def _inputs() -> tuple[Any, Any, Any, Any]:
     return spec, control, vp, dist
 
 
-def _one_run(
-    seeds: int | list[int], duration_s: float, level: str | None
-) -> tuple[float, float, dict[str, float]]:
-    """(loop wall from run_scenario, whole call wall incl. setup, component totals)."""
+class RunTiming(NamedTuple):
+    """One `run_scenario` call: loop wall (as it reports), call wall and CPU, components."""
+
+    loop_s: float
+    call_s: float
+    cpu_s: float  # this thread's CPU time over the whole call (set-up included)
+    components: dict[str, float]
+
+
+def _one_run(seeds: int | list[int], duration_s: float, level: str | None) -> RunTiming:
+    """Run the scenario once, optionally with the methods of `level` timed."""
     spec, control, vp, dist = _inputs()
     with instrumented(level) as totals:
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         res = run_scenario(spec, control, vp, vp, dist, seeds, duration_s=duration_s)
-        call = time.perf_counter() - t0
-    return float(res.metrics["wall_time_s"]), call, dict(totals)
+        call, cpu = time.perf_counter() - t0, time.thread_time() - c0
+    return RunTiming(float(res.metrics["wall_time_s"]), call, cpu, dict(totals))
+
+
+def calibration_ms(repeats: int = 5) -> float:
+    """Median ms of a fixed pure-Python float loop: a machine-speed reference between runs."""
+
+    def work() -> float:
+        x = 0.0
+        for i in range(100_000):
+            x += math.sin(i * 1e-3) * 1.000001
+        return x
+
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        work()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times)
 
 
 def machine_info() -> dict[str, Any]:
@@ -177,6 +213,7 @@ def machine_info() -> dict[str, Any]:
         "numpy_simd": simd,
         "openblas_env": {k: os.environ[k] for k in OPENBLAS_VARS if k in os.environ},
         "loadavg_start": list(os.getloadavg()),
+        "calibration_ms_start": calibration_ms(),
     }
 
 
@@ -186,15 +223,18 @@ def bench_single(duration_s: float, repeats: int) -> dict[str, Any]:
     steps = int(round(duration_s / load_scenario(SCENARIO).dt))
     _one_run(0, min(duration_s, 2.0), None)  # warm imports and caches
     plain: list[float] = []
+    plain_cpu: list[float] = []
     inst_total: list[float] = []
     comp: dict[str, list[float]] = {k: [] for k in COMPONENT_ORDER}
     # Interleave plain and instrumented runs so a change in machine load hits all alike.
     for _ in range(repeats):
-        plain.append(_one_run(0, duration_s, None)[0] * 1e6 / steps)
-        loop, _call, top = _one_run(0, duration_s, "top")
+        run = _one_run(0, duration_s, None)
+        plain.append(run.loop_s * 1e6 / steps)
+        plain_cpu.append(run.cpu_s * 1e6 / steps)
+        loop, _call, _cpu, top = _one_run(0, duration_s, "top")
         inst_total.append(loop * 1e6 / steps)
         comp[REST].append((loop - sum(top.values())) * 1e6 / steps)
-        _loop, _call, sub = _one_run(0, duration_s, "sub")
+        sub = _one_run(0, duration_s, "sub").components
         for k, v in {**top, **sub}.items():
             comp.setdefault(k, []).append(v * 1e6 / steps)
     comp = {k: v for k, v in comp.items() if v}
@@ -202,6 +242,7 @@ def bench_single(duration_s: float, repeats: int) -> dict[str, Any]:
         "duration_s": duration_s,
         "steps": steps,
         "closed_loop_us_per_step": _stats(plain),
+        "closed_loop_cpu_us_per_step": _stats(plain_cpu),
         "instrumented_total_us_per_step": _stats(inst_total),
         "components_us_per_step": {k: _stats(v) for k, v in comp.items()},
     }
@@ -211,18 +252,28 @@ def bench_single(duration_s: float, repeats: int) -> dict[str, Any]:
 def batch_child(n: int, duration_s: float, repeats: int) -> dict[str, Any]:
     """In a fresh process: `repeats` batch runs of n vehicles; per-run walls and components."""
     runs = []
+    _one_run(0, min(duration_s, 1.0), None)  # warm imports and caches
+    original_step = Plant.__dict__["step"]
     for r in range(repeats):
         seeds = list(range(r * n, (r + 1) * n))
-        before = resource.getrusage(resource.RUSAGE_SELF)
-        loop, call, totals = _one_run(seeds, duration_s, "all")
-        after = resource.getrusage(resource.RUSAGE_SELF)
+        # A scalar run right before each batch run: the speed-up is a ratio of neighbours.
+        scalar_loop = _one_run(0, duration_s, None).loop_s
+        marks: dict[str, Any] = {}
+        Plant.step = _rusage_at_first_call(original_step, marks)  # type: ignore[method-assign]
+        try:
+            loop, call, _cpu, totals = _one_run(seeds, duration_s, "all")
+        finally:
+            Plant.step = original_step  # type: ignore[method-assign]
+        before, after = marks["first"], resource.getrusage(resource.RUSAGE_SELF)
         runs.append(
             {
                 "loop_s": loop,
+                "scalar_loop_s": scalar_loop,
                 "call_s": call,
                 "components_s": totals,
                 "minor_faults": after.ru_minflt - before.ru_minflt,
                 "sys_s": after.ru_stime - before.ru_stime,
+                "cpu_s": after.ru_stime - before.ru_stime + after.ru_utime - before.ru_utime,
             }
         )
     maxrss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -269,11 +320,13 @@ def bench_batch(
         "steps": steps,
         "us_per_vehicle_step": _stats(us),
         "vehicle_steps_per_s": _stats([1e6 / u for u in us]),
+        "cpu_us_per_vehicle_step": _stats([r["cpu_s"] * 1e6 / vs for r in raw["runs"]]),
+        "speedup_vs_scalar": _stats([r["scalar_loop_s"] * n / r["loop_s"] for r in raw["runs"]]),
         "loop_s": _stats([r["loop_s"] for r in raw["runs"]]),
         "setup_s": _stats([r["call_s"] - r["loop_s"] for r in raw["runs"]]),
         "components_us_per_vehicle_step": {k: _stats(v) for k, v in comps.items()},
         "minor_faults_per_step": _stats([r["minor_faults"] / steps for r in raw["runs"]]),
-        "sys_share": _stats([r["sys_s"] / r["call_s"] for r in raw["runs"]]),
+        "sys_share": _stats([r["sys_s"] / r["cpu_s"] for r in raw["runs"]]),
         "maxrss_mb": raw["maxrss_mb"],
     }
 
@@ -290,16 +343,20 @@ def _usv_sim_cmd() -> list[str]:
 def bench_cli(repeats: int) -> dict[str, Any]:
     """`usv-sim scenario trajectory --json`: reported wall_time_s and process wall."""
     cmd = [*_usv_sim_cmd(), "scenario", SCENARIO, "--json"]
-    walls, procs = [], []
+    walls, procs, cpus = [], [], []
     for _ in range(repeats):
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         out = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=REPO)
         procs.append(time.perf_counter() - t0)
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
         walls.append(float(json.loads(out.stdout.strip().splitlines()[-1])["wall_time_s"]))
     return {
         "command": " ".join(["usv-sim", *cmd[-3:]]),
         "wall_time_s": _stats(walls),
         "process_s": _stats(procs),
+        "process_cpu_s": _stats(cpus),
         "startup_s": _stats([p - w for p, w in zip(procs, walls)]),
     }
 
@@ -317,7 +374,9 @@ def markdown(res: dict[str, Any]) -> str:
         f"numpy {m['numpy']} (SIMD {', '.join(m['numpy_simd']) or 'n/a'}), "
         f"OpenBLAS env {m['openblas_env'] or 'not set'}, "
         f"load average {m['loadavg_start'][0]:.2f} at start, {res['loadavg_end'][0]:.2f} at end;"
-        f" {m['date_utc']}. Mode: {res['mode']}.",
+        f" reference loop {m['calibration_ms_start']:.1f} ms at start, "
+        f"{res['calibration_ms_end']:.1f} ms at end (lower = faster machine); {m['date_utc']}."
+        f" Mode: {res['mode']}.",
         "",
         f"One vehicle, FLOAT backend, `run_scenario` `{SCENARIO}` / `{PRESET}` / {CONTROLLER}, "
         f"{single['duration_s']:g} s ({single['steps']} steps), median of "
@@ -328,6 +387,8 @@ def markdown(res: dict[str, Any]) -> str:
     ]
     med, rng = _fmt(single["closed_loop_us_per_step"])
     lines.append(f"| **closed loop (uninstrumented)** | **{med}** | {rng} |")
+    med, rng = _fmt(single["closed_loop_cpu_us_per_step"])
+    lines.append(f"| closed loop, CPU time of the same runs (incl. < 1% set-up) | {med} | {rng} |")
     med, rng = _fmt(single["instrumented_total_us_per_step"])
     lines.append(f"| closed loop, instrumented run (breakdown below) | {med} | {rng} |")
     for k, s in single["components_us_per_step"].items():
@@ -339,12 +400,15 @@ def markdown(res: dict[str, Any]) -> str:
         "",
         f"Batch, NUMPY backend, `run_scenario` with a list of N seeds, loop wall / (N x steps),"
         f" median of {res['batch'][0]['us_per_vehicle_step']['n'] if res['batch'] else 0} runs"
-        " per size (each size in its own process):",
+        " per size (each size in its own process; the speed-up divides by a one-vehicle FLOAT"
+        " run of the same duration made just before each batch run; component columns in"
+        " us / vehicle-step; page faults and the kernel's share of CPU time count the loop only):",
         "",
-        "| N | duration | us / vehicle-step (min-max) | vehicle-steps / s | speed-up vs 1 "
+        "| N | duration | us / vehicle-step (min-max) | vehicle-steps / s | CPU us / "
+        "vehicle-step | speed-up vs 1 "
         "FLOAT vehicle | plant.step | noise.at | step_trajectory | metrics | setup s "
-        "| page faults / step | sys time | peak RSS MB |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| page faults / step | sys share of CPU | peak RSS MB |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     rows = [(b, "") for b in res["batch"]]
     rows += [(b, " (OPENBLAS vars unset)") for b in res.get("batch_openblas_unset", [])]
@@ -358,14 +422,15 @@ def markdown(res: dict[str, Any]) -> str:
         lines.append(
             f"| {b['n']}{label} | {b['duration_s']:g} s | {med} ({rng}) | "
             f"{b['vehicle_steps_per_s']['median']:,.0f} | "
-            f"{scalar_us / b['us_per_vehicle_step']['median']:.1f}x | {cm('plant.step')} | "
+            f"{b['cpu_us_per_vehicle_step']['median']:.3f} | "
+            f"{b['speedup_vs_scalar']['median']:.1f}x | {cm('plant.step')} | "
             f"{cm('noise.at (in plant.step)')} | {cm('pipeline.step_trajectory')} | "
             f"{cm('metrics.update')} | {b['setup_s']['median']:.2f} | "
             f"{b['minor_faults_per_step']['median']:.0f} | {b['sys_share']['median']:.0%} | "
             f"{b['maxrss_mb']:.0f} |"
         )
     for note in res.get("batch_skipped", []):
-        lines.append(f"| {note} |" + " |" * 12)
+        lines.append(f"| {note} |" + " |" * 13)
     lines += [
         "",
         f"One full run, `{cli['command']}`, median of {cli['wall_time_s']['n']}:",
@@ -376,7 +441,8 @@ def markdown(res: dict[str, Any]) -> str:
     for label, key in (
         ("`wall_time_s` (loop, as reported)", "wall_time_s"),
         ("whole process (perf_counter around subprocess)", "process_s"),
-        ("= start-up, config, set-up", "startup_s"),
+        ("whole process, CPU time (user + sys)", "process_cpu_s"),
+        ("process wall - `wall_time_s` (start-up, config, set-up)", "startup_s"),
     ):
         med, rng = _fmt(cli[key])
         lines.append(f"| {label} | {med} | {rng} |")
@@ -395,7 +461,12 @@ def targets(res: dict[str, Any]) -> list[dict[str, Any]]:
             "target": f"one 200 s `{SCENARIO}` run <= {TARGET_RUN_S:g} s",
             "measured": f"process {proc:.2f} s (loop {wall:.2f} s)",
             "met": proc <= TARGET_RUN_S,
-        }
+        },
+        {
+            "target": "(same, on CPU time: leaves out waiting for a core)",
+            "measured": f"process CPU {cli['process_cpu_s']['median']:.2f} s",
+            "met": cli["process_cpu_s"]["median"] <= TARGET_RUN_S,
+        },
     ]
     if res["batch"]:
         best = max(res["batch"], key=lambda b: b["vehicle_steps_per_s"]["median"])
@@ -405,6 +476,15 @@ def targets(res: dict[str, Any]) -> list[dict[str, Any]]:
                 "target": f">= {TARGET_VEH_STEPS_PER_S:,.0f} vehicle-steps/s in a batch",
                 "measured": f"best {rate:,.0f} /s (N = {best['n']})",
                 "met": rate >= TARGET_VEH_STEPS_PER_S,
+            }
+        )
+        best_cpu = max(res["batch"], key=lambda b: 1e6 / b["cpu_us_per_vehicle_step"]["median"])
+        cpu = 1e6 / best_cpu["cpu_us_per_vehicle_step"]["median"]
+        out.append(
+            {
+                "target": "(same, on CPU time: leaves out waiting for a core)",
+                "measured": f"best {cpu:,.0f} /s (N = {best_cpu['n']})",
+                "met": cpu >= TARGET_VEH_STEPS_PER_S,
             }
         )
     return out
@@ -455,6 +535,7 @@ def main(argv: list[str] | None = None) -> int:
         res["batch_openblas_unset"] = [bench_batch(n, batch_s, repeats, env)]
     res["cli"] = bench_cli(repeats)
     res["loadavg_end"] = list(os.getloadavg())
+    res["calibration_ms_end"] = calibration_ms()
     res["targets"] = targets(res)
     if a.json == "-":
         print(json.dumps(res, indent=1, sort_keys=True))

@@ -24,7 +24,8 @@ companion:
     far_threshold_m: 5.0         # farther than this from the first waypoint: start at the boat
     skip_home: false             # drop item 0 (ArduPilot's home) when building the path
     mirror_vehicle: true         # download the autopilot's mission and track it
-    protocol_timeout_s: 0.25     # mission protocol retry timeout (the autopilot link is local and fast)
+    protocol_timeout_s: 1.5      # mission protocol retry timeout for uploads to the companion (MAVLink default)
+    mirror_timeout_s: 0.25       # retry timeout when downloading the autopilot's mission (local link)
     protocol_retries: 5
   logs:
     dir: ""                      # folder for usv-companion.tlog and ticks.csv; "" = no logs (--log-dir)

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
-from usv_companion.cli_util import UsageError
+from usv_companion.cli_util import EXIT_USAGE, UsageError
 
 PROG = "usv-sim"
 DEFAULT_CONTROLLERS = "aitsmc,asmc,pid"
@@ -146,7 +146,7 @@ def cmd_campaign(args: Any) -> int:
             require_dask()
         except DaskUnavailable as exc:
             sys.stderr.write(f"{PROG}: error: {exc}\n")
-            return 2
+            return EXIT_USAGE
     plots = not args.no_plots
     if plots:
         try:
@@ -173,7 +173,7 @@ def cmd_campaign(args: Any) -> int:
                            ProgressBar(sys.stderr) if show else None)
     except DaskUnavailable as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")
-        return 2
+        return EXIT_USAGE
     summary = report.summarise(res)
     args.out.mkdir(parents=True, exist_ok=True)
     report.write_runs_csv(res, args.out / "runs.csv")

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import copy
 import math
-from functools import partial
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -269,6 +269,8 @@ class DisturbanceModel:
         self.kN = k(self.cn_slope * self.L_OA)
         self.den_head = k(_WIND_S2_FACTOR * self._den_coefficient(self.cd_head))
         self.den_tail = k(_WIND_S2_FACTOR * self._den_coefficient(self.cd_tail))
+        self.den_step = self.den_head - self.den_tail
+        self.kX_step = self.kX_head - self.kX_tail
         self.one = k(1.0)
         self.half_pi = k(_HALF_PI)
         self.v2_floor = k(_WIND_V2_FLOOR)
@@ -277,9 +279,12 @@ class DisturbanceModel:
         """delta/2 (1 - CD_l / CD_t) with CD_l = CD_lAF A_FW / A_LW (eq 18)."""
         return self.half_delta * (1.0 - cd_laf * self.area_ratio / self.CD_t)
 
-    def rotations(self, cpsi: Any, spsi: Any) -> list[tuple[Any, Any]]:
+    def rotations(self, cpsi: Any, spsi: Any) -> tuple[tuple[Any, Any], ...]:
         """cos, sin of (beta - psi) for each distinct direction (index: rot_current, ...)."""
-        return [(cb * cpsi + sb * spsi, sb * cpsi - cb * spsi) for cb, sb in self._rot_cs]
+        if len(self._rot_cs) == 1:  # the usual case: no loop on the hot path
+            cb, sb = self._rot_cs[0]
+            return ((cb * cpsi + sb * spsi, sb * cpsi - cb * spsi),)
+        return tuple([(cb * cpsi + sb * spsi, sb * cpsi - cb * spsi) for cb, sb in self._rot_cs])
 
     def _rel(self, index: int, cpsi: Any, spsi: Any) -> tuple[Any, Any]:
         return self.rotations(cpsi, spsi)[index]
@@ -312,9 +317,10 @@ class DisturbanceModel:
         V2 = u_rw * u_rw + v_rw * v_rw
         head = u_rw >= 0.0
         s2 = u_rw * v_rw / xp.maximum(V2, self.v2_floor)  # -sin(2 gamma) / 2
-        den = self.one - xp.where(head, self.den_head, self.den_tail) * (s2 * s2)
+        # CD_lAF by wind side: tail + (head - tail) [u_rw >= 0], no branch on either backend
+        den = self.one - (self.den_tail + self.den_step * head) * (s2 * s2)
         V_den = xp.sqrt(V2) / den
-        X = xp.where(head, self.kX_head, self.kX_tail) * V_den * u_rw
+        X = (self.kX_tail + self.kX_step * head) * V_den * u_rw
         Y = self.kY * V_den * v_rw
         N = self.kN * (xp.atan2(v_rw, u_rw) + self.half_pi) * Y  # -slope (gamma - pi/2) C_Y
         return X, Y, N

@@ -187,7 +187,8 @@ def _local(jobs: list[BatchJob], workers: int) -> Iterator[BatchResult]:
 
 def _dask(jobs: list[BatchJob], address: str) -> Iterator[BatchResult]:
     try:
-        from distributed import Client, as_completed as dask_completed
+        from distributed import Client
+        from distributed import as_completed as dask_completed
     except ImportError:
         raise DaskUnavailable(DASK_EXTRA_HINT) from None
     try:

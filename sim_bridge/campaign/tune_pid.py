@@ -12,9 +12,9 @@ Pole placement on the nominal model (SPEC 2), one bandwidth per loop:
 The grid of (omega_u, omega_psi) is run on seed TUNING_SEED of both scenarios with their
 paper disturbances; the cost is the sum of five ratios to AITSMC on the same seed
 (iae_u and iae_psi of both scenarios, rms_position_error_after_30s of `trajectory`), so
-J = 5 means "as good as AITSMC". A point is admissible if both bandwidths are at most MAX_BANDWIDTH and its
-chattering (`thrust_total_variation`) is at most AITSMC's in both scenarios. The
-bandwidth bound stands for what the simulator leaves out (thruster spin-up, sensor
+J = 5 means "as good as AITSMC". A point is admissible if both bandwidths are at most
+MAX_BANDWIDTH and its chattering (`thrust_total_variation`) is at most AITSMC's in both
+scenarios. The bandwidth bound stands for what the simulator leaves out (thruster spin-up, sensor
 noise, perfect state feedback): without it the error-only cost keeps improving up to
 the largest gains of the grid. The full grid, inadmissible points included, is printed
 (and quoted in docs/campaigns.md).

@@ -32,10 +32,11 @@ class MissionSettings:
     skip_home: bool
     mirror_vehicle: bool
     protocol_timeout_s: float
+    mirror_timeout_s: float
     protocol_retries: int
 
     def validate(self) -> None:
-        for k in ("default_speed", "max_speed", "protocol_timeout_s"):
+        for k in ("default_speed", "max_speed", "protocol_timeout_s", "mirror_timeout_s"):
             require_positive(k, getattr(self, k))
         if self.default_speed > self.max_speed:
             raise ConfigError("default_speed", "must not exceed max_speed")

@@ -350,7 +350,7 @@ class CompanionCore:
         self.last_mirror_start = now
         m = self.s.mission
         self.mirror = MissionClient(
-            self.s.sysid, self.s.compid, *self.autopilot, timeout_s=m.protocol_timeout_s,
+            self.s.sysid, self.s.compid, *self.autopilot, timeout_s=m.mirror_timeout_s,
             max_retries=m.protocol_retries,
         )
         return self.mirror.start_download(now)

@@ -25,6 +25,7 @@ GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER
 POLL_S = 0.02
 COMMAND_RETRY_S = 0.5
 COMMAND_ATTEMPTS = 5
+PROTOCOL_PREFIXES = ("COMMAND_", "MISSION_", "PARAM_", "STATUSTEXT")
 
 
 def read_mission_file(path: str | Path) -> list[MissionItem]:
@@ -51,6 +52,7 @@ class Operator:
         self.inbox: asyncio.Queue[MAVLink_message] = asyncio.Queue()
         self.heartbeats: dict[tuple[int, int], MAVLink_message] = {}
         self.statustexts: list[str] = []
+        self._wake = asyncio.Event()
 
     async def open(self) -> None:
         await self.link.open(self._on_data)
@@ -67,7 +69,9 @@ class Operator:
                 self.heartbeats[src] = m
             elif kind == "STATUSTEXT":
                 self.statustexts.append(m.text)
-            self.inbox.put_nowait(m)
+            if kind.startswith(PROTOCOL_PREFIXES):  # telemetry is not queued
+                self.inbox.put_nowait(m)
+                self._wake.set()
 
     def send(self, msgs: Sequence[MAVLink_message]) -> None:
         for m in msgs:
@@ -94,14 +98,22 @@ class Operator:
         while not client.done:
             if time.monotonic() > end:
                 return MISSION_RESULT_TIMEOUT, "upload timed out"
-            try:
-                m = await asyncio.wait_for(self.inbox.get(), POLL_S)
+            await self._wait(POLL_S)
+            while not self.inbox.empty():
+                m = self.inbox.get_nowait()
                 if (m.get_srcSystem(), m.get_srcComponent()) == target:
                     self.send(client.handle(m, time.monotonic()))
-            except asyncio.TimeoutError:
-                pass
             self.send(client.poll(time.monotonic()))
         return int(client.result if client.result is not None else -1), client.error
+
+    async def _wait(self, timeout: float) -> None:
+        """Until a protocol message arrives or `timeout` passes."""
+        if self.inbox.empty():
+            self._wake.clear()
+            try:
+                await asyncio.wait_for(self._wake.wait(), timeout)
+            except asyncio.TimeoutError:
+                pass
 
     async def command(
         self, target: tuple[int, int], command: int, *params: float, timeout: float = 5.0
@@ -113,13 +125,12 @@ class Operator:
             self.send([mavlink.MAVLink_command_long_message(*target, command, attempt, *p)])
             retry_at = time.monotonic() + COMMAND_RETRY_S
             while time.monotonic() < min(retry_at, end):
-                try:
-                    m = await asyncio.wait_for(self.inbox.get(), POLL_S)
-                except asyncio.TimeoutError:
-                    continue
-                if m.get_type() == "COMMAND_ACK" and m.command == command:
-                    if (m.get_srcSystem(), m.get_srcComponent()) == target:
-                        return int(m.result)
+                await self._wait(POLL_S)
+                while not self.inbox.empty():
+                    m = self.inbox.get_nowait()
+                    if m.get_type() == "COMMAND_ACK" and m.command == command:
+                        if (m.get_srcSystem(), m.get_srcComponent()) == target:
+                            return int(m.result)
             if time.monotonic() >= end:
                 break
         raise TimeoutError(f"no COMMAND_ACK for command {command}")
