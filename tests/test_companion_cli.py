@@ -1,0 +1,136 @@
+"""`usv-companion upload`, `--sitl` Ctrl-C, and start-up validation, as a user runs them."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from sitl_support import COMPANION, VEHICLE
+
+from sim_bridge.vehicle.harness import SimProcess
+from usv_companion.config.loader import config_dir
+from usv_companion.mavlink.link import LinkUrl
+from usv_companion.mavlink.mission_files import read_plan, read_wpl
+from usv_companion.mavlink.mission_protocol import MissionClient
+from usv_companion.service.operator import Operator
+
+MISSIONS = config_dir() / "missions"
+
+
+def _cli(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "usv_companion.cli", *args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _download(port: int, target) -> list:
+    async def go():
+        op = Operator(LinkUrl("udpout", "127.0.0.1", port))
+        await op.open()
+        await op.wait_heartbeat(target, 10)
+        client = MissionClient(255, 190, *target)
+        op.send(client.start_download(time.monotonic()))
+        while not client.done:
+            await op._wait(0.05)
+            while not op.inbox.empty():
+                op.send(client.handle(op.inbox.get_nowait(), time.monotonic()))
+            op.send(client.poll(time.monotonic()))
+        op.close()
+        return client.items
+    return asyncio.run(go())
+
+
+@pytest.mark.parametrize("name", ["paper-5.2.waypoints", "paper-5.2.plan"])
+def test_upload_file_to_the_vehicle(name):
+    sim = SimProcess(["--gcs", "none", "--disturbances", "calm"]).start()
+    try:
+        p = _cli("upload", str(MISSIONS / name), "--connect", f"udpout:127.0.0.1:{sim.port}")
+        assert p.returncode == 0, p.stderr
+        assert "uploaded" in p.stdout
+        got = _download(sim.port, VEHICLE)
+        expected = (read_plan(MISSIONS / name).items if name.endswith(".plan")
+                    else read_wpl(MISSIONS / name))
+        assert [(i.command, i.frame, i.x, i.y) for i in got] == \
+            [(i.command, i.frame, i.x, i.y) for i in expected]
+    finally:
+        sim.stop()
+
+
+def test_upload_to_the_companion_and_a_rejected_one():
+    sim = SimProcess(["--gcs", "none", "--disturbances", "calm"]).start()
+    comp = subprocess.Popen([sys.executable, "-m", "usv_companion.cli", "--quiet", "--link",
+                             f"udpout:127.0.0.1:{sim.port}"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        url = f"udpout:127.0.0.1:{sim.port}"
+        p = _cli("upload", str(MISSIONS / "paper-5.2.waypoints"), "--connect", url,
+                 "--target", "companion")
+        assert p.returncode == 0, p.stderr
+        assert len(_download(sim.port, COMPANION)) == len(read_wpl(MISSIONS /
+                                                                    "paper-5.2.waypoints"))
+        bad = MISSIONS.parent / "missions" / "paper-5.2.waypoints"
+        text = bad.read_text().splitlines()
+        fields = text[3].split("\t")
+        fields[3] = "17"  # NAV_LOITER_UNLIM: not a trajectory item
+        text[3] = "\t".join(fields)
+        tmp = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"bad-{os.getpid()}.waypoints")
+        with open(tmp, "w") as fh:
+            fh.write("\n".join(text) + "\n")
+        p = _cli("upload", tmp, "--connect", url, "--target", "companion")
+        os.unlink(tmp)
+        assert p.returncode == 1 and "UNSUPPORTED" in p.stderr
+        assert len(_download(sim.port, COMPANION)) == len(read_wpl(MISSIONS /
+                                                                    "paper-5.2.waypoints"))
+    finally:
+        comp.terminate()
+        comp.wait(10)
+        sim.stop()
+
+
+def test_upload_errors_are_one_line():
+    p = _cli("upload", "/nonexistent.waypoints", "--connect", "udpout:127.0.0.1:9")
+    assert p.returncode == 2 and "cannot read" in p.stderr
+    p = _cli("upload", str(MISSIONS / "paper-5.2.waypoints"), "--connect", "bogus")
+    assert p.returncode == 2 and "bad link" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_sitl_ctrl_c_stops_cleanly_and_ends_the_simulator():
+    p = subprocess.Popen([sys.executable, "-m", "usv_companion.cli", "--sitl", "--quiet"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    try:
+        time.sleep(8.0)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode in (0, 130), err
+    assert "summary" in out and "Traceback" not in err
+    time.sleep(0.5)
+    with pytest.raises(ProcessLookupError):
+        os.killpg(p.pid, 0)  # nothing of its process group (the simulator) is left
+
+
+@pytest.mark.parametrize(
+    "old, new, key",
+    [("  output: rc_override", "  output: pwm", "companion.output"),
+     ("  compid: 191", "  compid: 300", "companion.compid"),
+     ("  odometry_timeout_s: 0.2", "  odometry_timeout_s: -1", "companion.odometry_timeout_s"),
+     ("    - HEARTBEAT", "    - NOT_A_MESSAGE", "accept_unsigned")],
+)
+def test_bad_companion_config_names_the_key(tmp_path, old, new, key):
+    for f in config_dir().glob("*.yaml"):
+        (tmp_path / f.name).write_text(f.read_text())
+    cfg = tmp_path / "companion.yaml"
+    text = cfg.read_text()
+    assert old in text
+    cfg.write_text(text.replace(old, new, 1))
+    p = _cli("--config", str(cfg), "--print-config")
+    assert p.returncode == 2 and key in p.stderr and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
