@@ -115,10 +115,13 @@ async def latency_jitter(seconds: float) -> dict[str, float]:
         await asyncio.sleep(2.0)  # let the phase lock settle
         svc.latencies.clear()
         svc.tick_times.clear()
+        svc.arrival_times.clear()
         svc.record_ticks = True
         await asyncio.sleep(seconds)
         svc.record_ticks = False
         lat = [x * 1e3 for x in svc.latencies]
+        arr = svc.arrival_times
+        arrival_jitter = [abs((b - a) - PERIOD_S) * 1e3 for a, b in zip(arr, arr[1:])]
         periods = [b - a for a, b in zip(svc.tick_times, svc.tick_times[1:])]
         jitter = [abs(p - PERIOD_S) * 1e3 for p in periods]
         stop.set()
@@ -129,6 +132,7 @@ async def latency_jitter(seconds: float) -> dict[str, float]:
             "latency_samples": len(lat), "tick_period_ms_median": statistics.median(periods) * 1e3,
             "jitter_ms_p99": pct(jitter, 99), "jitter_ms_max": max(jitter),
             "realtime_ticks": len(periods),
+            "odometry_arrival_interval_jitter_ms_p99": pct(arrival_jitter, 99),
         }
     finally:
         sim.stop()

@@ -188,6 +188,16 @@ def calibration_ms(repeats: int = 5) -> float:
     return statistics.median(times)
 
 
+def code_fingerprint() -> str:
+    """sha256 (12 hex digits) of the measured packages' sources: which code was timed."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for f in sorted([*REPO.glob("sim_bridge/**/*.py"), *REPO.glob("usv_companion/**/*.py")]):
+        h.update(str(f.relative_to(REPO)).encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:12]
+
+
 def machine_info() -> dict[str, Any]:
     """nproc, CPU model, Python/numpy versions, numpy SIMD, BLAS env vars, load average."""
     model = "unknown"
@@ -214,6 +224,7 @@ def machine_info() -> dict[str, Any]:
         "openblas_env": {k: os.environ[k] for k in OPENBLAS_VARS if k in os.environ},
         "loadavg_start": list(os.getloadavg()),
         "calibration_ms_start": calibration_ms(),
+        "code_start": code_fingerprint(),
     }
 
 
@@ -227,7 +238,9 @@ def bench_single(duration_s: float, repeats: int) -> dict[str, Any]:
     inst_total: list[float] = []
     comp: dict[str, list[float]] = {k: [] for k in COMPONENT_ORDER}
     # Interleave plain and instrumented runs so a change in machine load hits all alike.
+    refs: list[float] = []
     for _ in range(repeats):
+        refs.append(calibration_ms(3))
         run = _one_run(0, duration_s, None)
         plain.append(run.loop_s * 1e6 / steps)
         plain_cpu.append(run.cpu_s * 1e6 / steps)
@@ -243,6 +256,7 @@ def bench_single(duration_s: float, repeats: int) -> dict[str, Any]:
         "steps": steps,
         "closed_loop_us_per_step": _stats(plain),
         "closed_loop_cpu_us_per_step": _stats(plain_cpu),
+        "reference_ms": _stats(refs),
         "instrumented_total_us_per_step": _stats(inst_total),
         "components_us_per_step": {k: _stats(v) for k, v in comp.items()},
     }
@@ -257,6 +271,7 @@ def batch_child(n: int, duration_s: float, repeats: int) -> dict[str, Any]:
     for r in range(repeats):
         seeds = list(range(r * n, (r + 1) * n))
         # A scalar run right before each batch run: the speed-up is a ratio of neighbours.
+        reference = calibration_ms(3)
         scalar_loop = _one_run(0, duration_s, None).loop_s
         marks: dict[str, Any] = {}
         Plant.step = _rusage_at_first_call(original_step, marks)  # type: ignore[method-assign]
@@ -269,6 +284,7 @@ def batch_child(n: int, duration_s: float, repeats: int) -> dict[str, Any]:
             {
                 "loop_s": loop,
                 "scalar_loop_s": scalar_loop,
+                "reference_ms": reference,
                 "call_s": call,
                 "components_s": totals,
                 "minor_faults": after.ru_minflt - before.ru_minflt,
@@ -327,6 +343,7 @@ def bench_batch(
         "components_us_per_vehicle_step": {k: _stats(v) for k, v in comps.items()},
         "minor_faults_per_step": _stats([r["minor_faults"] / steps for r in raw["runs"]]),
         "sys_share": _stats([r["sys_s"] / r["cpu_s"] for r in raw["runs"]]),
+        "reference_ms": _stats([r["reference_ms"] for r in raw["runs"]]),
         "maxrss_mb": raw["maxrss_mb"],
     }
 
@@ -344,7 +361,9 @@ def bench_cli(repeats: int) -> dict[str, Any]:
     """`usv-sim scenario trajectory --json`: reported wall_time_s and process wall."""
     cmd = [*_usv_sim_cmd(), "scenario", SCENARIO, "--json"]
     walls, procs, cpus = [], [], []
+    refs = []
     for _ in range(repeats):
+        refs.append(calibration_ms(3))
         r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         out = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=REPO)
@@ -357,6 +376,7 @@ def bench_cli(repeats: int) -> dict[str, Any]:
         "wall_time_s": _stats(walls),
         "process_s": _stats(procs),
         "process_cpu_s": _stats(cpus),
+        "reference_ms": _stats(refs),
         "startup_s": _stats([p - w for p, w in zip(procs, walls)]),
     }
 
@@ -369,18 +389,23 @@ def _fmt(s: dict[str, Any], digits: int = 2) -> tuple[str, str]:
 def markdown(res: dict[str, Any]) -> str:
     """The results as Markdown tables."""
     m, single, cli = res["machine"], res["single"], res["cli"]
+    code = m["code_start"]
+    if res["code_end"] != code:
+        code += f", CHANGED during the run to {res['code_end']}"
     lines = [
         f"Machine: {m['cpu_model']}, nproc {m['nproc']}, Python {m['python']}, "
         f"numpy {m['numpy']} (SIMD {', '.join(m['numpy_simd']) or 'n/a'}), "
         f"OpenBLAS env {m['openblas_env'] or 'not set'}, "
         f"load average {m['loadavg_start'][0]:.2f} at start, {res['loadavg_end'][0]:.2f} at end;"
-        f" reference loop {m['calibration_ms_start']:.1f} ms at start, "
-        f"{res['calibration_ms_end']:.1f} ms at end (lower = faster machine); {m['date_utc']}."
+        f" reference loop (a fixed pure-Python loop, lower = faster machine at that moment) "
+        f"{m['calibration_ms_start']:.1f} ms at start, {res['calibration_ms_end']:.1f} ms at end;"
+        f" {m['date_utc']}. Code (sha256 of the sim_bridge/ and usv_companion/ sources): {code}."
         f" Mode: {res['mode']}.",
         "",
         f"One vehicle, FLOAT backend, `run_scenario` `{SCENARIO}` / `{PRESET}` / {CONTROLLER}, "
         f"{single['duration_s']:g} s ({single['steps']} steps), median of "
-        f"{single['closed_loop_us_per_step']['n']} runs:",
+        f"{single['closed_loop_us_per_step']['n']} runs (reference loop "
+        f"{single['reference_ms']['median']:.1f} ms):",
         "",
         "| per closed-loop step | median us | min-max us |",
         "|---|---:|---:|",
@@ -407,8 +432,8 @@ def markdown(res: dict[str, Any]) -> str:
         "| N | duration | us / vehicle-step (min-max) | vehicle-steps / s | CPU us / "
         "vehicle-step | speed-up vs 1 "
         "FLOAT vehicle | plant.step | noise.at | step_trajectory | metrics | setup s "
-        "| page faults / step | sys share of CPU | peak RSS MB |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| page faults / step | sys share of CPU | peak RSS MB | reference loop ms |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     rows = [(b, "") for b in res["batch"]]
     rows += [(b, " (OPENBLAS vars unset)") for b in res.get("batch_openblas_unset", [])]
@@ -427,13 +452,14 @@ def markdown(res: dict[str, Any]) -> str:
             f"{cm('noise.at (in plant.step)')} | {cm('pipeline.step_trajectory')} | "
             f"{cm('metrics.update')} | {b['setup_s']['median']:.2f} | "
             f"{b['minor_faults_per_step']['median']:.0f} | {b['sys_share']['median']:.0%} | "
-            f"{b['maxrss_mb']:.0f} |"
+            f"{b['maxrss_mb']:.0f} | {b['reference_ms']['median']:.1f} |"
         )
     for note in res.get("batch_skipped", []):
-        lines.append(f"| {note} |" + " |" * 13)
+        lines.append(f"| {note} |" + " |" * 14)
     lines += [
         "",
-        f"One full run, `{cli['command']}`, median of {cli['wall_time_s']['n']}:",
+        f"One full run, `{cli['command']}`, median of {cli['wall_time_s']['n']} (reference loop "
+        f"{cli['reference_ms']['median']:.1f} ms):",
         "",
         "| | median s | min-max s |",
         "|---|---:|---:|",
@@ -536,6 +562,7 @@ def main(argv: list[str] | None = None) -> int:
     res["cli"] = bench_cli(repeats)
     res["loadavg_end"] = list(os.getloadavg())
     res["calibration_ms_end"] = calibration_ms()
+    res["code_end"] = code_fingerprint()
     res["targets"] = targets(res)
     if a.json == "-":
         print(json.dumps(res, indent=1, sort_keys=True))

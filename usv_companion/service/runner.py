@@ -9,6 +9,11 @@ callback sleeps the remaining fraction of a millisecond: the loop is blocked for
 1 ms per tick, no CPU is spun. If samples stop, the timer keeps ticking (and the core's
 failsafe commands neutral). Odometry timing: one tick per accepted sample, timed by the
 samples' own timestamps (lockstep SITL, speed-up).
+
+A deadline whose sample has not arrived yet waits up to `GRACE_S` for it (ticking the
+moment it lands), so a sample delayed by the autopilot's own scheduling is still used
+within a millisecond, at the cost of at most `GRACE_S` of period jitter for that tick;
+the tick grid itself does not move.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ PLL_GAIN = 0.05  # fraction of the phase error corrected per sample
 PLL_MAX_SLEW_S = 0.0002  # at most this much phase correction per sample
 PLL_LEAD_S = 0.0012  # aim ticks this long after the (jittery) sample arrivals
 TIMER_EARLY_S = 0.0015  # wake this early, then sleep to the deadline
+GRACE_S = 0.0008  # a tick whose sample is late waits at most this long for it
 SHUTDOWN_FLUSH_S = 0.05
 
 
@@ -61,9 +67,11 @@ class CompanionService:
         self._timer: asyncio.TimerHandle | None = None
         self.tick_times: list[float] = []  # wall time of each realtime tick (bench/tests)
         self.record_ticks = False
+        self.arrival_times: list[float] = []  # odometry arrivals (realtime, when recording)
         self.latencies: list[float] = []  # sample arrival -> command sent, odometry timing
         self._arrival = 0.0
         self._fresh = False
+        self._in_grace = False
         self.sent_messages = 0
         self.notifier = Notifier()
         self._next_watchdog = 0.0
@@ -134,10 +142,14 @@ class CompanionService:
             return
         # Pull the tick grid so that arrivals land PLL_LEAD_S before a deadline.
         self._arrival, self._fresh = now, True
+        if self.record_ticks:
+            self.arrival_times.append(now)
         P = self.period
         err = (now + PLL_LEAD_S) - self.deadline
         err = (err + 0.5 * P) % P - 0.5 * P
         self.deadline += max(-PLL_MAX_SLEW_S, min(PLL_MAX_SLEW_S, PLL_GAIN * err))
+        if self._in_grace:  # the tick was waiting for this (late) sample
+            self._tick_now()
 
     # ------------------------------------------------------------------ ticks
     def _safe_tick(self, now: float) -> None:
@@ -170,23 +182,46 @@ class CompanionService:
                 return kind
         return None
 
-    def _fire(self) -> None:
+    def _cancel_timer(self) -> None:
         if self._timer is not None:
             self._timer.cancel()
             self._timer = None
+
+    def _sleep_until(self, when: float) -> None:
+        now = self.clock()
+        if now < when:
+            time.sleep(when - now)  # < TIMER_EARLY_S: sub-millisecond precision
+
+    def _fire(self) -> None:
+        """Timer at the deadline: tick, or wait up to GRACE_S for a sample that is late."""
+        self._cancel_timer()
         if self.stopping:
             return
+        self._sleep_until(self.deadline)
+        if not self._fresh:
+            self._in_grace = True
+            loop = asyncio.get_running_loop()
+            self._timer = loop.call_at(self.deadline + GRACE_S - TIMER_EARLY_S, self._grace_over)
+            return
+        self._tick_now()
+
+    def _grace_over(self) -> None:
+        self._cancel_timer()
+        if self.stopping:
+            return
+        self._sleep_until(self.deadline + GRACE_S)
+        self._tick_now()
+
+    def _tick_now(self) -> None:
+        self._cancel_timer()
+        self._in_grace = False
         now = self.clock()
-        if now < self.deadline:
-            time.sleep(self.deadline - now)  # < TIMER_EARLY_S: sub-millisecond precision
-            now = self.clock()
         if self.record_ticks:
             self.tick_times.append(now)
         self._safe_tick(now)
         if self._fresh:
             self.latencies.append(self.clock() - self._arrival)
             self._fresh = False
-        self._fresh = False
         self.deadline += self.period
         if self.deadline < now:  # we fell behind (loop stalled): skip, do not burst
             self.deadline = now + self.period
