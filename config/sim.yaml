@@ -43,6 +43,13 @@ sim:                           # settings of `usv-sim serve`
     max_retries: 5             # re-requests before an upload is cancelled
     max_items: 1000            # largest mission accepted (MAV_MISSION_NO_SPACE above)
     acceptance_radius_m: 2.0   # waypoint reached radius in AUTO when the item's param2 is 0
+  parameters:                  # read-only parameters answered on the parameter protocol, so
+                               # ground stations that load an autopilot's parameters (QGC) do
+                               # not stall; PARAM_SET is refused with the current value
+    SYSID_THISMAV: 1           # the simulated autopilot's system id
+    FRAME_CLASS: 2             # ArduPilot Rover: 2 = boat
+    FRAME_TYPE: 0              # ArduPilot Rover frame type (undefined)
+    SIM_SPEEDUP: 1             # informational only
   streams:                     # default rates in simulation time [Hz]; 0 = off. Changed at run
                                # time by MAV_CMD_SET_MESSAGE_INTERVAL (0 there = back to these)
     HEARTBEAT: 1.0             # mode, armed state (MAV_TYPE_SURFACE_BOAT, Rover custom modes)

@@ -521,3 +521,31 @@ def test_sigint_ends_cleanly(gcs: MavPeer) -> None:
         code = sim.stop(signal.SIGINT)
     assert code == 0
     assert "stopped at t =" in sim.output
+
+
+def test_sim_answers_the_parameter_protocol_read_only():
+    """Ground stations load the autopilot's parameters first; the simulator answers."""
+    from sim_bridge.vehicle.harness import SimProcess as _Sim
+
+    sim = _Sim(["--gcs", "none", "--disturbances", "calm"]).start()
+    try:
+        from pymavlink import mavutil as _mu
+
+        c = _mu.mavlink_connection(f"udpout:127.0.0.1:{sim.port}", source_system=255,
+                                   source_component=190, dialect="ardupilotmega")
+        c.mav.heartbeat_send(6, 8, 0, 0, 0)
+        c.mav.param_request_list_send(1, 1)
+        got = {}
+        while True:
+            m = c.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)
+            if m is None:
+                break
+            got[m.param_id] = m.param_value
+            if len(got) == m.param_count:
+                break
+        assert got.get("FRAME_CLASS") == 2.0 and got.get("SYSID_THISMAV") == 1.0
+        c.mav.param_set_send(1, 1, b"FRAME_CLASS", 1.0, 9)
+        m = c.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)
+        assert m is not None and m.param_id == "FRAME_CLASS" and m.param_value == 2.0
+    finally:
+        sim.stop()

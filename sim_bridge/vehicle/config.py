@@ -186,6 +186,9 @@ class MissionSettings:
         require_positive("acceptance_radius_m", self.acceptance_radius_m)
 
 
+PARAM_ID_LEN = 16  # MAVLink param_id
+
+
 @dataclass(frozen=True)
 class SimSettings:
     """The `sim:` section of `config/sim.yaml`."""
@@ -201,12 +204,16 @@ class SimSettings:
     seed: int
     mission: MissionSettings
     streams: dict[str, float]
+    parameters: dict[str, float] = field(default_factory=dict)
     vehicle_file: str | None = None
     thrusters_file: str | None = None
     disturbance_file: str | None = None
     base_dir: str = field(default=".", metadata={"internal": True})
 
     def validate(self) -> None:
+        for name in self.parameters:
+            if not 0 < len(name) <= PARAM_ID_LEN:
+                raise ConfigError(f"parameters.{name}", f"names are 1..{PARAM_ID_LEN} characters")
         for name, hz in self.streams.items():
             if name not in STREAMABLE:
                 known = ", ".join(STREAMABLE)

@@ -46,6 +46,7 @@ from usv_companion.mavlink.mission_protocol import (
     MissionRejection,
     MissionServer,
 )
+from usv_companion.mavlink.param_protocol import ParamServer
 from usv_companion.trajectory.geodesy import geodetic_to_ned, ned_to_geodetic
 
 Message = mavlink.MAVLink_message
@@ -247,6 +248,13 @@ class SimVehicle:
         }
         for name in MISSION_MESSAGES:
             self._handlers[name] = self._on_mission
+        pars = dict(settings.parameters)
+        self.params = ParamServer(
+            self.sysid, self.compid, list(pars), get=lambda n: pars[n],
+            set_=lambda n, v: "read-only in the simulator", is_int=lambda n: False,
+        )
+        for name in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            self._handlers[name] = lambda msg, wall_now: [Out(m) for m in self.params.handle(msg)]
         self._commands: dict[int, CommandHandler] = {
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
             mavlink.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
