@@ -189,13 +189,18 @@ def calibration_ms(repeats: int = 5) -> float:
 
 
 def code_fingerprint() -> str:
-    """sha256 (12 hex digits) of the measured packages' sources: which code was timed."""
+    """sha256 (12 hex digits) of the project modules this benchmark loaded: the code timed."""
     import hashlib
 
+    files = set()
+    for mod in list(sys.modules.values()):
+        f = Path(getattr(mod, "__file__", None) or "/").resolve()
+        if f.suffix == ".py" and f.is_relative_to(REPO) and f.is_file():
+            files.add(f)
     h = hashlib.sha256()
-    for f in sorted([*REPO.glob("sim_bridge/**/*.py"), *REPO.glob("usv_companion/**/*.py")]):
+    for f in sorted(files):
         h.update(str(f.relative_to(REPO)).encode() + b"\0" + f.read_bytes())
-    return h.hexdigest()[:12]
+    return f"{h.hexdigest()[:12]} ({len(files)} files)"
 
 
 def machine_info() -> dict[str, Any]:
@@ -399,7 +404,7 @@ def markdown(res: dict[str, Any]) -> str:
         f"load average {m['loadavg_start'][0]:.2f} at start, {res['loadavg_end'][0]:.2f} at end;"
         f" reference loop (a fixed pure-Python loop, lower = faster machine at that moment) "
         f"{m['calibration_ms_start']:.1f} ms at start, {res['calibration_ms_end']:.1f} ms at end;"
-        f" {m['date_utc']}. Code (sha256 of the sim_bridge/ and usv_companion/ sources): {code}."
+        f" {m['date_utc']}. Code (sha256 of the project modules loaded): {code}."
         f" Mode: {res['mode']}.",
         "",
         f"One vehicle, FLOAT backend, `run_scenario` `{SCENARIO}` / `{PRESET}` / {CONTROLLER}, "

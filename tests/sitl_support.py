@@ -89,7 +89,7 @@ class Sitl:
         t0 = time.monotonic()
         while not cond():
             if time.monotonic() - t0 > timeout:
-                raise AssertionError(f"timed out waiting for {what}: {self.core.events[-5:]}")
+                raise AssertionError(f"timed out waiting for {what}: {list(self.core.events)[-5:]}")
             await asyncio.sleep(0.01)
         return time.monotonic() - t0
 

@@ -17,6 +17,7 @@ mission's path from the beginning (from where the boat is, if it is far away).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -54,6 +55,7 @@ US_PER_S = 1e6
 DEGE7 = 1e7
 MAX_LAT, MAX_LON = 90.0, 180.0
 PARAM_STATE_FILE = "params.yaml"
+EVENTS_KEPT = 1000
 NO_MISSION_TOTAL = 65535  # MISSION_CURRENT.total when the autopilot has no mission
 MIRROR_RETRY_S = 2.0  # a failed or outdated mirror is retried at most this often
 MISSION_STATE_FILE = "mission.yaml"
@@ -157,7 +159,8 @@ class CompanionCore:
         self.commanding = False  # we have sent thrust that may need releasing
         self.tick_errors = 0
         self._reached_upto = -1.0
-        self.events: list[str] = []  # human-readable log of engage/disengage/mission events
+        # human-readable log of engage/disengage/mission events (bounded: runs for months)
+        self.events: deque[str] = deque(maxlen=EVENTS_KEPT)
         self.last_record: tuple[float, ...] | None = None  # the latest TICK_FIELDS row
         # Parameters (issue 5): generated from the configuration, persisted in state_dir
         self.tun = TunableState(cfg.control, s)

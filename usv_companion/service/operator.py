@@ -25,6 +25,8 @@ GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER
 POLL_S = 0.02
 COMMAND_RETRY_S = 0.5
 COMMAND_ATTEMPTS = 5
+HEARTBEAT_PERIOD_S = 1.0
+MAVLINK_VERSION = 3
 PROTOCOL_PREFIXES = ("COMMAND_", "MISSION_", "PARAM_", "STATUSTEXT")
 
 
@@ -56,8 +58,19 @@ class Operator:
 
     async def open(self) -> None:
         await self.link.open(self._on_data)
+        self._beat = asyncio.create_task(self._heartbeats())
+
+    async def _heartbeats(self) -> None:
+        """1 Hz HEARTBEAT, as a ground station sends, so routers keep us as a peer."""
+        while True:
+            self.send([mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, MAVLINK_VERSION)])
+            await asyncio.sleep(HEARTBEAT_PERIOD_S)
 
     def close(self) -> None:
+        beat = getattr(self, "_beat", None)
+        if beat is not None:
+            beat.cancel()
         self.link.close()
 
     def _on_data(self, data: bytes, addr: Address) -> None:

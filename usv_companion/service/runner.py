@@ -138,7 +138,8 @@ class CompanionService:
     def _on_sample(self, now: float) -> None:
         if self.cfg.settings.timing == "odometry":
             self._safe_tick(now)
-            self.latencies.append(self.clock() - now)
+            if self.record_ticks:
+                self.latencies.append(self.clock() - now)
             return
         # Pull the tick grid so that arrivals land PLL_LEAD_S before a deadline.
         self._arrival, self._fresh = now, True
@@ -220,7 +221,8 @@ class CompanionService:
             self.tick_times.append(now)
         self._safe_tick(now)
         if self._fresh:
-            self.latencies.append(self.clock() - self._arrival)
+            if self.record_ticks:
+                self.latencies.append(self.clock() - self._arrival)
             self._fresh = False
         self.deadline += self.period
         if self.deadline < now:  # we fell behind (loop stalled): skip, do not burst
