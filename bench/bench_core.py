@@ -12,7 +12,9 @@ on the `trajectory` scenario with the `paper-5.2` disturbances and the AITSMC co
    and once more without OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE when they are set.
 3. `usv-sim scenario trajectory --json`: its `wall_time_s` and the whole process time.
 
-The machine is shared and noisy: every number is a median over repeats (min-max shown).
+The machine is shared and noisy: every number is a median over repeats (min-max shown),
+each section notes a fixed pure-Python "reference loop" timed alongside (how fast the
+machine was at that moment), and the header carries a fingerprint of the code measured.
 
     python bench/bench_core.py            # full run, a few minutes on 2 cores
     python bench/bench_core.py --quick    # smoke run (short, fewer repeats: not for quoting)

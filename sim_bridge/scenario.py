@@ -111,6 +111,31 @@ class RunResult:
     trace: dict[str, np.ndarray] | None = None
 
 
+# glibc returns large blocks to the OS and maps fresh ones for every big temporary; at
+# batch sizes of thousands each (13, N) RK4 temporary then faults in page by page
+# (hundreds of faults per step, ~15 % of the CPU in the kernel, docs/benchmarks.md).
+# Raising the thresholds keeps those blocks in the heap. Batch runs only; glibc only.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD_BYTES = 64 * 1024 * 1024
+_TRIM_THRESHOLD_BYTES = 256 * 1024 * 1024
+_malloc_tuned = False
+
+
+def _tune_malloc_for_batches() -> None:
+    global _malloc_tuned
+    if _malloc_tuned:
+        return
+    _malloc_tuned = True
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES)
+        libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD_BYTES)
+    except (OSError, AttributeError):
+        pass  # not glibc: keep the defaults
+
+
 def run_scenario(
     spec: ScenarioSpec,
     control: ControlConfig,
@@ -128,6 +153,8 @@ def run_scenario(
     """
     batch = not isinstance(seeds, int)
     xp = NUMPY if batch else FLOAT
+    if batch:
+        _tune_malloc_for_batches()
     duration = spec.duration_s if duration_s is None else duration_s
     dt = spec.dt
     n_steps = int(round(duration / dt))
