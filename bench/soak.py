@@ -80,12 +80,8 @@ async def run(minutes: float, speedup: float) -> dict[str, object]:
     try:
         op = Operator(LinkUrl("udpout", "127.0.0.1", sim.port))
         await op.open()
-        await op.wait_heartbeat(COMPANION, 15)
         items = read_mission_file(config_dir() / "missions" / "paper-5.2.waypoints")
-        result, text = await op.upload(items, COMPANION)
-        assert result == 0, text
-        await op.arm(VEHICLE, True)
-        await op.set_mode(VEHICLE, ROVER_MODES["GUIDED"])
+        await op.start_mission(items, COMPANION, VEHICLE, ROVER_MODES["GUIDED"])
         t0 = time.monotonic()
         next_sample = t0
         completions = 0

@@ -148,6 +148,18 @@ class Operator:
                 break
         raise TimeoutError(f"no COMMAND_ACK for command {command}")
 
+    async def start_mission(
+        self, items: Sequence[MissionItem], target: tuple[int, int],
+        vehicle: tuple[int, int], custom_mode: int,
+    ) -> None:
+        """Upload `items` to `target`, arm `vehicle` and switch it to `custom_mode`."""
+        await self.wait_heartbeat(target, 15.0)
+        result, text = await self.upload(items, target)
+        if result != 0:
+            raise RuntimeError(f"mission upload failed: {text}")
+        await self.arm(vehicle, True)
+        await self.set_mode(vehicle, custom_mode)
+
     async def arm(self, target: tuple[int, int], arm: bool) -> int:
         return await self.command(target, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
 
