@@ -5,6 +5,8 @@ etadot = J(psi) nu (eq 2, 7), nu_r = nu - nu_c. The 13-component state
     z = (x, y, psi, u, v, r, V_c, x_F1, x_F2, x_N1, x_N2, d_F, d_N)
 is integrated with fixed-step RK4; thrust and noise are held over a step (ZOH).
 Components are floats (one vehicle) or (N,) arrays (a batch): see `usv_companion.core.xp`.
+A batch runs the same RK4 step traced into one C loop (`usv_companion.core.trace`,
+`sim_bridge.kernels`) where a C compiler is available, numpy otherwise.
 """
 
 from __future__ import annotations
@@ -14,8 +16,12 @@ from dataclasses import dataclass, replace
 from functools import partial
 from typing import Any, NamedTuple
 
-from sim_bridge.disturbances import DisturbanceModel, DisturbanceParams, HeldNoise
+import numpy as np
+
+from sim_bridge import kernels
+from sim_bridge.disturbances import NOISE_SIGNALS, DisturbanceModel, DisturbanceParams, HeldNoise
 from usv_companion.config.vehicle import VehicleParams
+from usv_companion.core.trace import TraceNamespace, emit_c
 from usv_companion.core.xp import FLOAT, NUMPY, Namespace
 from usv_companion.model.hydrodynamics import LinearDampingFactors, surge_damping_coefficients
 
@@ -200,11 +206,10 @@ class Plant:
         self.d_N_max = dist.waves.d_N_max
         init = [*eta0, *nu0, dist.current.V_c0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         if batch:
-            import numpy as np
-
             self.z = np.tile(np.asarray(init, dtype=float)[:, None], (1, self.batch_size))
         else:
             self.z = tuple(float(c) for c in init)
+        self._kernel = self._build_kernel(vp, dist) if batch else None
         self.t = 0.0
         self.k = 0
 
@@ -219,29 +224,90 @@ class Plant:
         """One RK4 step of length dt (<= 0.01 s) with tau and noise held."""
         if not 0.0 < dt <= MAX_DT + 1e-12:
             raise ValueError(f"dt must be in (0, {MAX_DT}], got {dt}")
-        xp, f = self.xp, self.model.derivative
+        xp = self.xp
         w = self.noise.at(self.t)
-        z = self.z
+        if self._kernel is not None:
+            self._step_kernel(dt, tau_u, tau_r, w)
+        elif xp is NUMPY:
+            self.z = self._step_numpy(dt, tau_u, tau_r, w)
+        else:
+            z = rk4_tuple(self.model.derivative, self.z, tau_u, tau_r, w, dt)
+            self.z = _clamp_drifts_float(z, self.d_F_max, self.d_N_max)
+        self.k += 1
+        self.t += dt
+
+    def _step_numpy(self, dt: float, tau_u: Any, tau_r: Any, w: Sequence[Any]) -> Any:
+        xp, f, z = self.xp, self.model.derivative, self.z
         k1 = xp.pack(f(z, tau_u, tau_r, w))
         k2 = xp.pack(f(xp.axpy(0.5 * dt, k1, z), tau_u, tau_r, w))
         k3 = xp.pack(f(xp.axpy(0.5 * dt, k2, z), tau_u, tau_r, w))
         k4 = xp.pack(f(xp.axpy(dt, k3, z), tau_u, tau_r, w))
-        if xp is FLOAT:
-            h6 = dt / 6.0
-            z = tuple(
-                [zi + h6 * (a + 2.0 * b + 2.0 * c + e) for zi, a, b, c, e in zip(z, k1, k2, k3, k4)]
-            )
-            z = _clamp_drifts_float(z, self.d_F_max, self.d_N_max)
-        else:
-            z = z + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            z[11] = xp.clip(z[11], -self.d_F_max, self.d_F_max)
-            z[12] = xp.clip(z[12], -self.d_N_max, self.d_N_max)
-        self.z = z
-        self.k += 1
-        self.t += dt
+        z = z + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        z[11] = xp.clip(z[11], -self.d_F_max, self.d_F_max)
+        z[12] = xp.clip(z[12], -self.d_N_max, self.d_N_max)
+        return z
+
+    # ---------------------------------------------------------------- C batch kernel
+    KERNEL_NAME = "plant_rk4"
+
+    def _build_kernel(self, vp: VehicleParams, dist: DisturbanceParams) -> Any:
+        """Trace `rk4_tuple` over `PlantModel.derivative` into C; None -> numpy path.
+
+        Kernel inputs: the 13 state rows, tau_u, tau_r, the 5 noise signals, then the
+        per-vehicle parameters the trace found; output: the 13 rows of the next state.
+        """
+        T = TraceNamespace()
+        g, size = T.graph, self.batch_size
+        model = PlantModel(vp, DisturbanceModel(dist, vp.wind_geometry, T, size), T, size)
+        z = tuple(g.input(name) for name in STATE_FIELDS)
+        tau_u, tau_r = g.input("tau_u"), g.input("tau_r")
+        w = tuple(g.input(name) for name in NOISE_SIGNALS)
+        z1 = list(rk4_tuple(model.derivative, z, tau_u, tau_r, w, g.scalar("dt")))
+        z1[11] = T.clip(z1[11], -self.d_F_max, self.d_F_max)
+        z1[12] = T.clip(z1[12], -self.d_N_max, self.d_N_max)
+        fn = kernels.load(emit_c(g, z1, self.KERNEL_NAME), self.KERNEL_NAME)
+        if fn is None:
+            return None
+        n_in = len(g.inputs)
+        bound = kernels.BoundKernel(fn, size, n_in + len(g.params), N_STATE, len(g.scalars))
+        self._held = np.zeros((n_in - N_STATE, size))  # tau_u, tau_r, noise (ZOH inputs)
+        bound.bind_inputs(N_STATE, self._held)
+        if g.params:
+            self._params = np.ascontiguousarray(np.stack(g.params))
+            bound.bind_inputs(n_in, self._params)
+        self._held_noise: Any = None
+        return bound
+
+    def _step_kernel(self, dt: float, tau_u: Any, tau_r: Any, w: Sequence[Any]) -> None:
+        kern, held = self._kernel, self._held
+        held[0] = tau_u
+        held[1] = tau_r
+        if w is not self._held_noise:  # HeldNoise returns the same tuple until resampled
+            held[2:] = w
+            self._held_noise = w
+        z_next = np.empty_like(self.z)  # a new array: callers may hold the previous one
+        kern.bind_inputs(0, self.z)
+        kern.bind_outputs(0, z_next)
+        kern.scalars[0] = dt
+        kern()
+        self.z = z_next
 
     def loads(self) -> Loads:
         return self.model.loads(self.z)
+
+
+def rk4_tuple(
+    f: Any, z: Sequence[Any], tau_u: Any, tau_r: Any, w: Sequence[Any], dt: Any
+) -> tuple[Any, ...]:
+    """Classical RK4 of dz/dt = f(z, tau, w) on a tuple state (floats or traced values)."""
+    k1 = f(z, tau_u, tau_r, w)
+    k2 = f(tuple([zi + 0.5 * dt * ki for ki, zi in zip(k1, z)]), tau_u, tau_r, w)
+    k3 = f(tuple([zi + 0.5 * dt * ki for ki, zi in zip(k2, z)]), tau_u, tau_r, w)
+    k4 = f(tuple([zi + dt * ki for ki, zi in zip(k3, z)]), tau_u, tau_r, w)
+    h6 = dt / 6.0
+    return tuple(
+        [zi + h6 * (a + 2.0 * b + 2.0 * c + e) for zi, a, b, c, e in zip(z, k1, k2, k3, k4)]
+    )
 
 
 def _clamp_drifts_float(z: tuple[float, ...], f_max: float, n_max: float) -> tuple[float, ...]:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from sim_bridge.batch_tick import CompiledTick, control_tick
 from sim_bridge.disturbances import DisturbanceParams
 from sim_bridge.plant import Plant
 from usv_companion.config.control import ControlConfig
@@ -165,32 +166,32 @@ def run_scenario(
     sh = spec.speed_heading
     acc = MetricsAccumulator(xp, track_overshoot=sh is not None, track_position=traj is not None)
     rows: list[tuple[float, ...]] | None = [] if record and not batch else None
+    tracking = traj is not None
+    compiled: CompiledTick | None = None
     wall0 = time.perf_counter()
-    sqrt = xp.sqrt
     for k in range(n_steps):
         t = k * dt
-        z = plant.z
-        s = BoatState(z[0], z[1], z[2], z[3], z[4], z[5])
-        if traj is not None:
-            p = traj.sample(t)
-            out = pipe.step_trajectory(dt, p, s)
-            ex, ey = s.x - p.x, s.y - p.y
-            pos_err = sqrt(ex * ex + ey * ey)
+        ref = traj.sample(t) if traj is not None else sh.at(t)  # type: ignore[union-attr]
+        in_window = acc.advance_clock(t, dt, tracking)
+        if compiled is not None:
+            tau_u, tau_r = compiled.step(plant.z, ref, dt, in_window)
         else:
-            out = pipe.step_reference(dt, sh.at(t), s)  # type: ignore[union-attr]
-            pos_err = None
-        tau_u, tau_r = pipe.forces(out)
-        acc.update(t, dt, out.e_u, out.e_psi, s.u, out.u_d, out.saturated,
-                   out.T_port, out.T_stbd, pos_err)
-        if rows is not None:
-            ld = plant.loads()
-            xd, yd = (p.x, p.y) if traj is not None else (math.nan, math.nan)
-            rows.append((
-                t, s.x, s.y, FLOAT.wrap(s.psi), s.u, s.v, s.r, xd, yd, out.u_d, out.psi_d,
-                out.e_u, out.e_psi, out.s_u, out.s_psi, out.K1_u, out.K1_psi,
-                out.T_port, out.T_stbd, *ld,
-            ))
+            z = plant.z
+            s = BoatState(z[0], z[1], z[2], z[3], z[4], z[5])
+            out, tau_u, tau_r = control_tick(pipe, acc, s, ref, tracking, dt, xp, in_window)
+            if rows is not None:
+                ld = plant.loads()
+                xd, yd = (ref.x, ref.y) if tracking else (math.nan, math.nan)
+                rows.append((
+                    t, s.x, s.y, FLOAT.wrap(s.psi), s.u, s.v, s.r, xd, yd, out.u_d,
+                    out.psi_d, out.e_u, out.e_psi, out.s_u, out.s_psi, out.K1_u, out.K1_psi,
+                    out.T_port, out.T_stbd, *ld,
+                ))
+            if batch and k == 0:  # after engagement: the steady-state tick, compiled
+                compiled = CompiledTick.build(pipe, acc, ref, tracking, plant.batch_size)
         plant.step(dt, tau_u, tau_r)
+    if compiled is not None:
+        compiled.store()
     wall = time.perf_counter() - wall0
     trace = None
     if rows is not None:

@@ -51,7 +51,15 @@ class MetricsAccumulator:
         self.pos_sq: Any = 0.0
         self.pos_max: Any = 0.0
         self.pos_n = 0
-        self._last: tuple[Any, Any] | None = None
+        self.last_T_port: Any = 0.0
+        self.last_T_stbd: Any = 0.0
+        self.has_last = False
+
+    STATE = (
+        "iae_u", "iae_psi", "sq_u", "sq_psi", "sat", "tv", "max_over", "pos_sq", "pos_max",
+        "last_T_port", "last_T_stbd",
+    )
+    """The running sums (floats or (N,) arrays); the tick counters are Python ints."""
 
     def update(
         self,
@@ -66,23 +74,50 @@ class MetricsAccumulator:
         T_stbd: Any,
         position_error: Any = None,
     ) -> None:
-        xp = self.xp
+        in_window = self.advance_clock(t, dt, position_error is not None)
+        self.accumulate(dt, in_window, e_u, e_psi, u, u_d, saturated, T_port, T_stbd,
+                        position_error)
+
+    def advance_clock(self, t: float, dt: float, has_position: bool) -> bool:
+        """Count one tick; True when it falls in the position-error window (t >= 30 s)."""
         self.ticks += 1
         self.time += dt
+        in_window = (
+            self.track_position and has_position and t >= self.position_after_s - 1e-9
+        )
+        self.pos_n += int(in_window)
+        return in_window
+
+    def accumulate(
+        self,
+        dt: float,
+        in_window: bool,
+        e_u: Any,
+        e_psi: Any,
+        u: Any,
+        u_d: Any,
+        saturated: Any,
+        T_port: Any,
+        T_stbd: Any,
+        position_error: Any = None,
+    ) -> None:
+        """Add one tick to the running sums (the part of `update` that is arithmetic)."""
+        xp = self.xp
         self.iae_u = self.iae_u + xp.abs(e_u) * dt
         self.iae_psi = self.iae_psi + xp.abs(e_psi) * dt
         self.sq_u = self.sq_u + e_u * e_u
         self.sq_psi = self.sq_psi + e_psi * e_psi
         self.sat = self.sat + saturated
-        if self._last is not None:
-            self.tv = self.tv + xp.abs(T_port - self._last[0]) + xp.abs(T_stbd - self._last[1])
-        self._last = (T_port, T_stbd)
+        if self.has_last:
+            self.tv = (
+                self.tv + xp.abs(T_port - self.last_T_port) + xp.abs(T_stbd - self.last_T_stbd)
+            )
+        self.last_T_port, self.last_T_stbd, self.has_last = T_port, T_stbd, True
         if self.track_overshoot:
             self.max_over = xp.maximum(self.max_over, u - u_d)
-        if self.track_position and position_error is not None and t >= self.position_after_s - 1e-9:
+        if in_window:
             self.pos_sq = self.pos_sq + position_error * position_error
             self.pos_max = xp.maximum(self.pos_max, position_error)
-            self.pos_n += 1
 
     def result(self, wall_time_s: float) -> dict[str, Any]:
         """Metrics as floats (one vehicle) or arrays (a batch); None where not applicable."""

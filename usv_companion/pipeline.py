@@ -53,6 +53,7 @@ class ControlPipeline:
 
     def __init__(self, cfg: ControlConfig, vp: VehicleParams, xp: Namespace) -> None:
         self.cfg = cfg
+        self.vp = vp
         self.xp = xp
         self.controller = make_controller(cfg.controller, vp, xp)
         self.allocator = Allocator(vp, xp)
@@ -67,6 +68,10 @@ class ControlPipeline:
         self.unwrap.reset()
         self.d_psi.reset()
         self.d_u.reset()
+
+    def state_holders(self) -> tuple[Any, ...]:
+        """The objects whose `STATE` attributes carry this pipeline from tick to tick."""
+        return (self.controller, self.unwrap, self.d_psi, self.d_u)
 
     def adopt_state(self, other: ControlPipeline) -> None:
         """Continue from `other`'s filter and (same controller type) controller state.

@@ -18,6 +18,8 @@ from usv_companion.core.xp import Namespace
 class AngleUnwrapper:
     """Continuous angle from a wrapped one: adds the wrapped increment each call."""
 
+    STATE = ("value",)
+
     def __init__(self, xp: Namespace) -> None:
         self.xp = xp
         self.value: Any = None
@@ -35,6 +37,8 @@ class AngleUnwrapper:
 
 class LinearDifferentiator:
     """Second-order linear filter; `step` returns (ydot_hat, yddot_hat)."""
+
+    STATE = ("z1", "z2")
 
     def __init__(self, params: ReferenceFilterParams, xp: Namespace) -> None:
         self.w2 = params.omega_n**2

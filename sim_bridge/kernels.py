@@ -1,0 +1,155 @@
+"""Compile and load the C loops that `usv_companion.core.trace` generates (batch runs).
+
+A kernel is built with the system C compiler (`$CC`, else `cc`), cached by a hash of
+its source and flags under `$USV_SIM_CACHE` (default `$XDG_CACHE_HOME/usv-sim/kernels`
+or `~/.cache/usv-sim/kernels`) and loaded with ctypes. A second run, and the other
+workers of a campaign, load the cached library in milliseconds.
+
+`USV_SIM_KERNEL` selects the batch backend: `auto` (default: C where a compiler works,
+else numpy, with one warning), `c` (fail if it cannot be built) or `numpy`. Results of
+the two backends agree to rounding (tests/test_kernels.py); numpy stays the reference.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from usv_companion.cli_util import UsageError
+
+ENV_BACKEND = "USV_SIM_KERNEL"
+ENV_CACHE = "USV_SIM_CACHE"
+BACKENDS = ("auto", "c", "numpy")
+# No fast-math: IEEE semantics as numpy's; no contraction into FMA, so each product and
+# sum rounds as in the Python expression; -fno-math-errno lets sqrt be one instruction.
+CFLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off", "-fno-math-errno")
+COMPILE_TIMEOUT_S = 120.0
+
+_warned = False
+_loaded: dict[str, ctypes.CDLL] = {}
+
+
+class KernelUnavailable(UsageError):
+    """The C backend was required (USV_SIM_KERNEL=c) but cannot be built."""
+
+
+def backend() -> str:
+    """The batch backend chosen by USV_SIM_KERNEL (validated)."""
+    value = os.environ.get(ENV_BACKEND, "auto").strip().lower() or "auto"
+    if value not in BACKENDS:
+        raise KernelUnavailable(
+            f"{ENV_BACKEND}={value!r}: expected one of {', '.join(BACKENDS)}"
+        )
+    return value
+
+
+def cache_dir() -> Path:
+    env = os.environ.get(ENV_CACHE)
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "usv-sim" / "kernels"
+
+
+def _compiler() -> str | None:
+    cc = os.environ.get("CC", "cc")
+    return shutil.which(cc)
+
+
+def _build(source: str, lib: Path, cc: str) -> None:
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
+        src = Path(tmp) / "kernel.c"
+        src.write_text(source)
+        out = Path(tmp) / lib.name
+        proc = subprocess.run(
+            [cc, *CFLAGS, "-o", str(out), str(src), "-lm"],
+            capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S, check=False,
+        )
+        if proc.returncode != 0:
+            raise OSError(f"{cc} failed: {proc.stderr.strip()[:500]}")
+        os.replace(out, lib)  # atomic: concurrent workers see a whole library or none
+
+
+def load(source: str, name: str) -> ctypes._CFuncPtr | None:  # type: ignore[name-defined]
+    """The compiled function `name` of `source`, or None where the numpy path must run."""
+    global _warned
+    choice = backend()
+    if choice == "numpy":
+        return None
+    cc = _compiler()
+    key = hashlib.sha256("\0".join([source, *CFLAGS, cc or ""]).encode()).hexdigest()[:24]
+    try:
+        if cc is None:
+            raise OSError("no C compiler (set CC, or install cc)")
+        if key not in _loaded:
+            lib = cache_dir() / f"{name}-{key}.so"
+            if not lib.exists():
+                _build(source, lib, cc)
+            _loaded[key] = ctypes.CDLL(str(lib))
+        fn = getattr(_loaded[key], name)
+    except (OSError, subprocess.SubprocessError) as exc:
+        if choice == "c":
+            raise KernelUnavailable(f"C batch kernel unavailable: {exc}") from exc
+        if not _warned:
+            _warned = True
+            print(f"usv-sim: C batch kernel unavailable ({exc}); using numpy", file=sys.stderr)
+        return None
+    fn.restype = None
+    fn.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    return fn
+
+
+class BoundKernel:
+    """A loaded kernel and its pointer tables: one call advances the whole batch.
+
+    Arguments are (k, N) float64 C-contiguous blocks whose rows are the kernel's inputs
+    or outputs in order; `bind_inputs` / `bind_outputs` point the tables at them (a few
+    microseconds; callers rebind only the blocks that moved). `scalars` is written
+    before each call.
+    """
+
+    def __init__(
+        self,
+        fn: ctypes._CFuncPtr,  # type: ignore[name-defined]
+        n: int,
+        n_inputs: int,
+        n_outputs: int,
+        n_scalars: int,
+    ) -> None:
+        self.fn = fn
+        self.n = n
+        self._in = (ctypes.c_void_p * n_inputs)()
+        self._out = (ctypes.c_void_p * n_outputs)()
+        self._keep: dict[tuple[str, int], np.ndarray] = {}  # the tables point into these
+        self.scalars = np.zeros(max(n_scalars, 1))
+        self._sc = self.scalars.ctypes.data
+        self._in_p = ctypes.addressof(self._in)
+        self._out_p = ctypes.addressof(self._out)
+
+    def _bind(self, table: ctypes.Array, tag: str, start: int, block: np.ndarray) -> None:
+        if block.dtype != np.float64 or not block.flags.c_contiguous or block.ndim != 2:
+            raise ValueError("kernel blocks must be C-contiguous float64 (k, N) arrays")
+        if block.shape[1] != self.n or start + block.shape[0] > len(table):
+            raise ValueError(f"block of shape {block.shape} does not fit at row {start}")
+        base, stride = block.ctypes.data, block.strides[0]
+        for j in range(block.shape[0]):
+            table[start + j] = base + j * stride
+        self._keep[(tag, start)] = block
+
+    def bind_inputs(self, start: int, block: np.ndarray) -> None:
+        self._bind(self._in, "in", start, block)
+
+    def bind_outputs(self, start: int, block: np.ndarray) -> None:
+        self._bind(self._out, "out", start, block)
+
+    def __call__(self) -> None:
+        self.fn(self.n, self._in_p, self._out_p, self._sc)

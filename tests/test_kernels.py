@@ -1,0 +1,205 @@
+"""The C batch backend: traced from the same model code, equal to numpy and to one vehicle."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim_bridge import kernels
+from sim_bridge.batch_tick import CompiledTick
+from sim_bridge.campaign.uncertainty import perturbed_params
+from sim_bridge.disturbances import load_disturbances, preset_names
+from sim_bridge.plant import Plant
+from sim_bridge.scenario import load_scenario, run_scenario
+from usv_companion.core.trace import TraceError, TraceNamespace, emit_c
+from usv_companion.core.xp import NUMPY
+
+COMPARED = ("iae_u", "iae_psi", "rms_u", "rms_psi", "saturation_fraction",
+            "thrust_total_variation", "rms_position_error_after_30s",
+            "max_position_error_after_30s", "overshoot_u")
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv(kernels.ENV_CACHE, str(tmp_path_factory.getbasetemp() / "kernels"))
+    monkeypatch.delenv(kernels.ENV_BACKEND, raising=False)
+
+
+def _run(monkeypatch, backend, *args, **kw):
+    monkeypatch.setenv(kernels.ENV_BACKEND, backend)
+    return run_scenario(*args, **kw).metrics
+
+
+@pytest.mark.parametrize("preset", preset_names())
+@pytest.mark.parametrize(("name", "ctl"), [("trajectory", "aitsmc"), ("trajectory", "pid"),
+                                           ("speed-heading", "asmc")])
+def test_c_batch_equals_numpy_batch(monkeypatch, control, vehicle, preset, name, ctl):
+    """Every disturbance preset, per-vehicle perturbed parameters, 35 s (past the 30 s window)."""
+    spec = load_scenario(name)
+    dist = load_disturbances(preset)
+    seeds = [3, 8, 21, 34]
+    plant = perturbed_params(vehicle, seeds, 0.2)
+    args = (spec, control.with_controller(ctl), plant, vehicle, dist, seeds)
+    c = _run(monkeypatch, "c", *args, duration_s=35.0)
+    ref = _run(monkeypatch, "numpy", *args, duration_s=35.0)
+    checked = 0
+    for k in COMPARED:
+        if ref[k] is None:
+            assert c[k] is None, k
+            continue
+        np.testing.assert_allclose(c[k], ref[k], rtol=1e-9, atol=1e-12, err_msg=k)
+        checked += 1
+    assert checked >= 6
+    assert len(set(np.round(c["iae_psi"], 9))) == len(seeds)  # the vehicles differ
+
+
+def test_c_backend_is_used_and_numpy_can_be_forced(monkeypatch, vehicle):
+    dist = load_disturbances("paper-5.2")
+    monkeypatch.setenv(kernels.ENV_BACKEND, "c")
+    assert Plant(vehicle, dist, [1, 2], NUMPY)._kernel is not None
+    monkeypatch.setenv(kernels.ENV_BACKEND, "numpy")
+    assert Plant(vehicle, dist, [1, 2], NUMPY)._kernel is None
+
+
+def test_compiled_tick_state_written_back(monkeypatch, control, vehicle):
+    """After a run the Python objects hold the kernel's final state (e.g. for result())."""
+    built: list[CompiledTick] = []
+    orig = CompiledTick.build.__func__
+
+    def spy(cls, *a, **kw):
+        tick = orig(cls, *a, **kw)
+        built.append(tick)
+        return tick
+
+    monkeypatch.setattr(CompiledTick, "build", classmethod(spy))
+    spec = load_scenario("trajectory")
+    out = _run(monkeypatch, "c", spec, control, vehicle, vehicle,
+               load_disturbances("paper-5.2"), [4, 5], duration_s=31.0)
+    assert built and built[0] is not None
+    tick = built[0]
+    assert tick.acc.ticks == 3100 and tick.acc.pos_n == 100  # t = 30.00 ... 30.99
+    np.testing.assert_allclose(out["iae_u"], tick.acc.iae_u)
+    assert isinstance(tick.pipe.controller.K1_u, np.ndarray)
+    assert not np.shares_memory(tick.pipe.controller.K1_u, tick.state)
+
+
+def _probe(xp, x, y):
+    """Operations whose edge cases (NaN, inf, -0, ties) numpy defines element-wise."""
+    return (
+        xp.minimum(x, y), xp.maximum(x, y), xp.sign(x), xp.clip(x, -1.0, 2.0), xp.wrap(x),
+        xp.where(x > y, x, y), xp.copysign(xp.abs(x) ** 0.6, x), (x >= y) | (x < 0.0),
+        (x != y) & (y <= 1.0), x == y, xp.atan2(y, x), xp.sqrt(xp.abs(y)) / (x + 1.0),
+        xp.isfinite(x), xp.atan(x), xp.tan(y) - xp.exp(-xp.abs(x)), xp.ceil(x) * 0.5,
+        -x + 3.0 * y, 1.0 / y, 2.0 - x,
+    )
+
+
+def test_traced_operations_match_numpy_elementwise():
+    vals = [0.0, -0.0, 1.0, -1.0, 2.5, -3.7, 1e300, -1e-300, math.inf, -math.inf, math.nan,
+            math.pi, -math.pi, 7.0]
+    x, y = (np.array(a, dtype=float) for a in zip(*[(a, b) for a in vals for b in vals]))
+    T = TraceNamespace()
+    g = T.graph
+    outs = _probe(T, g.input("x"), g.input("y"))
+    fn = kernels.load(emit_c(g, outs, "probe"), "probe")
+    assert fn is not None
+    bound = kernels.BoundKernel(fn, len(x), 2, len(outs), 0)
+    block_in = np.ascontiguousarray(np.stack([x, y]))
+    block_out = np.zeros((len(outs), len(x)))
+    bound.bind_inputs(0, block_in)
+    bound.bind_outputs(0, block_out)
+    bound()
+    with np.errstate(all="ignore"):
+        expected = _probe(NUMPY, x, y)
+    libm = {6, 10, 13, 14}  # pow, atan2, atan, tan/exp: numpy's SIMD versions differ by 1 ulp
+    for j, e in enumerate(expected):
+        e = np.asarray(e, dtype=float)
+        if j in libm:
+            np.testing.assert_allclose(block_out[j], e, rtol=1e-15, atol=0, err_msg=str(j))
+        else:
+            np.testing.assert_array_equal(block_out[j], e, err_msg=str(j))
+
+
+def test_trace_refuses_what_c_cannot_express():
+    T = TraceNamespace()
+    a = T.graph.input("a")
+    with pytest.raises(TraceError, match="branch"):
+        if a > 0.0:
+            pass
+    with pytest.raises(TraceError, match="reduces"):
+        T.any(a)
+    with pytest.raises(TraceError, match="two different"):
+        _ = a + TraceNamespace().graph.input("b")
+    with pytest.raises(TraceError, match="operand"):
+        _ = a * "3"
+    with pytest.raises(ValueError, match="contiguous"):
+        kernels.BoundKernel(None, 4, 1, 1, 0).bind_inputs(0, np.zeros((1, 4), dtype=np.float32))
+    with pytest.raises(ValueError, match="fit"):
+        kernels.BoundKernel(None, 4, 1, 1, 0).bind_inputs(0, np.zeros((2, 4)))
+
+
+def test_per_vehicle_parameters_become_kernel_inputs(vehicle):
+    T = TraceNamespace()
+    m = np.array([1.0, 2.0, 4.0])
+    out = T.const(m) * T.graph.input("u") + T.const(3.0)
+    assert len(T.graph.params) == 1 and "p1[i]" in emit_c(T.graph, [out], "k")
+    assert "(0x1.8000000000000p+1)" in emit_c(T.graph, [out], "k")  # 3.0, exact
+
+
+def test_bad_backend_value_names_the_variable(monkeypatch):
+    monkeypatch.setenv(kernels.ENV_BACKEND, "gpu")
+    with pytest.raises(kernels.KernelUnavailable, match="USV_SIM_KERNEL"):
+        kernels.backend()
+
+
+def test_without_a_compiler_auto_falls_back_and_c_fails(monkeypatch, tmp_path, vehicle, capsys):
+    monkeypatch.setenv(kernels.ENV_CACHE, str(tmp_path / "empty"))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setattr(kernels, "_loaded", {})
+    monkeypatch.setattr(kernels, "_warned", False)
+    dist = load_disturbances("calm")
+    monkeypatch.setenv(kernels.ENV_BACKEND, "auto")
+    assert Plant(vehicle, dist, [1, 2], NUMPY)._kernel is None
+    assert "using numpy" in capsys.readouterr().err
+    monkeypatch.setenv(kernels.ENV_BACKEND, "c")
+    with pytest.raises(kernels.KernelUnavailable, match="compiler"):
+        Plant(vehicle, dist, [1, 2], NUMPY)
+
+
+def test_a_failing_compiler_is_reported(monkeypatch, tmp_path):
+    cc = tmp_path / "badcc"
+    cc.write_text("#!/bin/sh\necho 'internal error' >&2\nexit 1\n")
+    cc.chmod(0o755)
+    monkeypatch.setenv(kernels.ENV_CACHE, str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(cc))
+    monkeypatch.setenv(kernels.ENV_BACKEND, "c")
+    monkeypatch.setattr(kernels, "_loaded", {})
+    with pytest.raises(kernels.KernelUnavailable, match="internal error"):
+        kernels.load("void f(void) {}\n", "f")
+    assert not list((tmp_path / "cache").glob("*.so"))  # no half-written library left
+
+
+def test_cache_is_reused(monkeypatch, tmp_path):
+    monkeypatch.setenv(kernels.ENV_CACHE, str(tmp_path))
+    monkeypatch.setenv(kernels.ENV_BACKEND, "c")
+    monkeypatch.setattr(kernels, "_loaded", {})
+    src = "void twice(long n, double **in, double **out, const double *sc) {}\n"
+    assert kernels.load(src, "twice") is not None
+    (lib,) = tmp_path.glob("twice-*.so")
+    stamp = lib.stat().st_mtime_ns
+    monkeypatch.setattr(kernels, "_loaded", {})  # as a new process (a campaign worker)
+
+    def no_rebuild(*a):
+        raise AssertionError("rebuilt a cached kernel")
+
+    monkeypatch.setattr(kernels, "_build", no_rebuild)
+    assert kernels.load(src, "twice") is not None
+    assert lib.stat().st_mtime_ns == stamp
+
+
+def test_cache_dir_follows_xdg(monkeypatch, tmp_path):
+    monkeypatch.delenv(kernels.ENV_CACHE, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert kernels.cache_dir() == tmp_path / "usv-sim" / "kernels"
