@@ -5,9 +5,13 @@ physics, `Router` decides where messages go. This module owns the socket, the pe
 MAVLink parsers and sequence numbers, and the clock:
 
 * realtime / speedup X: physics step k happens at `anchor + k * dt / X` on the event loop's
-  monotonic clock (`loop.call_at`, absolute times, so no drift). A backlog is worked off
-  in bursts of at most `MAX_STEPS_PER_TICK`; more than `max_catchup_s` behind (e.g. the
-  process was suspended), the schedule is re-anchored instead of sprinting.
+  monotonic clock (`loop.call_at`, absolute times, so no drift). Where a step is longer
+  than `PRECISE_PACING_MIN_STEP_S` (realtime), the timer is set early and the last
+  fraction of a millisecond is slept (`sim_bridge.vehicle.pacing`), so ODOMETRY
+  leaves on the 10 ms grid to within the OS's wake-up latency, not epoll's 1 ms.
+  A backlog is worked off in bursts of at most `MAX_STEPS_PER_TICK`; more than
+  `max_catchup_s` behind (e.g. the process was suspended), the schedule is re-anchored
+  instead of sprinting.
 * lockstep: after a step that sent ODOMETRY(t_k), wait for a complete thruster command set
   (`SimVehicle.command_set_complete`) or `step_timeout_s` of wall time, then step. With no
   thruster command for `idle_after_s` (wall), or with ODOMETRY switched off, it free-runs
@@ -27,12 +31,14 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_bridge.vehicle.config import SimSettings
+from sim_bridge.vehicle.pacing import TIMER_EARLY_S, sleep_until
 from sim_bridge.vehicle.router import Router
 from sim_bridge.vehicle.vehicle import MSG_ID_ODOMETRY, Message, Out, SimVehicle
 from usv_companion.mavlink.codec import Decoder, Encoder, message_target
 from usv_companion.mavlink.link import Address
 
 MAX_STEPS_PER_TICK = 50
+PRECISE_PACING_MIN_STEP_S = 4 * TIMER_EARLY_S  # shorter steps: plain timers (speed-up)
 """Paced catch-up burst: steps run back to back before the loop serves the socket again."""
 MAX_LOCKSTEP_BURST = 100
 """Lockstep: steps run back to back towards the next ODOMETRY before yielding."""
@@ -83,6 +89,7 @@ class SimServer:
         else:
             speed = 1.0
         self.wall_per_step = vehicle.dt / speed
+        self._precise = self.wall_per_step >= PRECISE_PACING_MIN_STEP_S
         self.step_timeout_s = settings.lockstep.step_timeout_s
         self.idle_after_s = settings.lockstep.idle_after_s
         self.max_catchup_s = settings.time.max_catchup_s
@@ -238,9 +245,12 @@ class SimServer:
         """Paced stepping (realtime, speedup, lockstep while idle)."""
         loop = self._require_loop()
         self._timer = None
+        v = self.vehicle
+        due = self._due_wall(v.k + 1)
+        if self._precise and 0.0 < due - loop.time() <= TIMER_EARLY_S:
+            sleep_until(due, loop.time)
         now = loop.time()
         n = 0
-        v = self.vehicle
         while self._due_wall(v.k + 1) <= now and n < MAX_STEPS_PER_TICK:
             self._do_step(now)
             n += 1
@@ -253,7 +263,8 @@ class SimServer:
         if n >= MAX_STEPS_PER_TICK:
             self._timer = loop.call_soon(self._tick)
         else:
-            self._timer = loop.call_at(self._due_wall(v.k + 1), self._tick)
+            early = TIMER_EARLY_S if self._precise else 0.0
+            self._timer = loop.call_at(self._due_wall(v.k + 1) - early, self._tick)
 
     def _begin_wait(self, now: float) -> None:
         self.waiting = True

@@ -1,19 +1,16 @@
 """The asyncio shell around `CompanionCore`: bytes in and out, clocks, nothing else.
 
-Realtime timing: a fixed-rate tick on the monotonic clock. Its phase is pulled by a slow
-phase-locked loop to `PLL_LEAD_S` after the odometry arrivals, so each sample is used
-about a millisecond after it arrives; the period itself stays fixed (a sample never
-triggers a tick). asyncio's timers wake up to 1 ms late (epoll rounds its timeout up to
-whole milliseconds), so the timer is set `TIMER_EARLY_S` before the deadline and the
-callback sleeps the remaining fraction of a millisecond: the loop is blocked for under
-1 ms per tick, no CPU is spun. If samples stop, the timer keeps ticking (and the core's
-failsafe commands neutral). Odometry timing: one tick per accepted sample, timed by the
-samples' own timestamps (lockstep SITL, speed-up).
-
-A deadline whose sample has not arrived yet waits up to `GRACE_S` for it (ticking the
-moment it lands), so a sample delayed by the autopilot's own scheduling is still used
-within a millisecond, at the cost of at most `GRACE_S` of period jitter for that tick;
-the tick grid itself does not move.
+Realtime timing: ticks on a fixed-rate grid on the monotonic clock, triggered by the
+samples. Tick k may happen in the window [deadline_k - WINDOW, deadline_k + GRACE]: a
+fresh odometry sample inside it is used at once (odometry-to-command latency = compute
+time), and if none arrives the tick happens at the window's end with the last sample
+(the core's staleness failsafe then commands neutral). A slow phase-locked loop pulls
+the grid so that samples land `LEAD` before the deadline, in the middle of the window,
+so the tick period follows the autopilot's stream without ever running faster than
+the control rate: at most one tick per window, whatever a flood of samples does, and
+a sample between windows waits for the next one to open. The loop never blocks or
+spins waiting for a deadline. Odometry timing: one tick per accepted sample, timed by
+the samples' own timestamps (lockstep SITL, speed-up).
 """
 
 from __future__ import annotations
@@ -37,9 +34,11 @@ log = logging.getLogger("usv_companion")
 HOUSEKEEPING_HZ = 20.0
 PLL_GAIN = 0.05  # fraction of the phase error corrected per sample
 PLL_MAX_SLEW_S = 0.0002  # at most this much phase correction per sample
-PLL_LEAD_S = 0.0012  # aim ticks this long after the (jittery) sample arrivals
-TIMER_EARLY_S = 0.0015  # wake this early, then sleep to the deadline
-GRACE_S = 0.0008  # a tick whose sample is late waits at most this long for it
+# Tick window, as fractions of the control period: opens WINDOW before the deadline,
+# closes GRACE after it; samples are steered to land LEAD before the deadline.
+WINDOW_FRACTION = 0.5
+GRACE_FRACTION = 0.2
+LEAD_FRACTION = 0.25
 SHUTDOWN_FLUSH_S = 0.05
 
 
@@ -69,9 +68,11 @@ class CompanionService:
         self.record_ticks = False
         self.arrival_times: list[float] = []  # odometry arrivals (realtime, when recording)
         self.latencies: list[float] = []  # sample arrival -> command sent, odometry timing
+        self.window_s = WINDOW_FRACTION * self.period
+        self.grace_s = GRACE_FRACTION * self.period
+        self.lead_s = LEAD_FRACTION * self.period
         self._arrival = 0.0
         self._fresh = False
-        self._in_grace = False
         self.sent_messages = 0
         self.notifier = Notifier()
         self._next_watchdog = 0.0
@@ -141,15 +142,15 @@ class CompanionService:
             if self.record_ticks:
                 self.latencies.append(self.clock() - now)
             return
-        # Pull the tick grid so that arrivals land PLL_LEAD_S before a deadline.
+        # Pull the tick grid so that arrivals land `lead_s` before a deadline.
         self._arrival, self._fresh = now, True
         if self.record_ticks:
             self.arrival_times.append(now)
         P = self.period
-        err = (now + PLL_LEAD_S) - self.deadline
+        err = (now + self.lead_s) - self.deadline
         err = (err + 0.5 * P) % P - 0.5 * P
         self.deadline += max(-PLL_MAX_SLEW_S, min(PLL_MAX_SLEW_S, PLL_GAIN * err))
-        if self._in_grace:  # the tick was waiting for this (late) sample
+        if now >= self.deadline - self.window_s:  # the window is open: use it now
             self._tick_now()
 
     # ------------------------------------------------------------------ ticks
@@ -188,34 +189,25 @@ class CompanionService:
             self._timer.cancel()
             self._timer = None
 
-    def _sleep_until(self, when: float) -> None:
-        now = self.clock()
-        if now < when:
-            time.sleep(when - now)  # < TIMER_EARLY_S: sub-millisecond precision
-
-    def _fire(self) -> None:
-        """Timer at the deadline: tick, or wait up to GRACE_S for a sample that is late."""
+    def _window_opens(self) -> None:
+        """Timer at deadline - WINDOW: a sample held since the last window is used now."""
         self._cancel_timer()
         if self.stopping:
             return
-        self._sleep_until(self.deadline)
-        if not self._fresh:
-            self._in_grace = True
-            loop = asyncio.get_running_loop()
-            self._timer = loop.call_at(self.deadline + GRACE_S - TIMER_EARLY_S, self._grace_over)
+        if self._fresh:
+            self._tick_now()
             return
-        self._tick_now()
+        loop = asyncio.get_running_loop()
+        self._timer = loop.call_at(self.deadline + self.grace_s, self._window_closes)
 
-    def _grace_over(self) -> None:
+    def _window_closes(self) -> None:
+        """Timer at deadline + GRACE: no sample came, tick with what the core has."""
         self._cancel_timer()
-        if self.stopping:
-            return
-        self._sleep_until(self.deadline + GRACE_S)
-        self._tick_now()
+        if not self.stopping:
+            self._tick_now()
 
     def _tick_now(self) -> None:
         self._cancel_timer()
-        self._in_grace = False
         now = self.clock()
         if self.record_ticks:
             self.tick_times.append(now)
@@ -225,14 +217,14 @@ class CompanionService:
                 self.latencies.append(self.clock() - self._arrival)
             self._fresh = False
         self.deadline += self.period
-        if self.deadline < now:  # we fell behind (loop stalled): skip, do not burst
+        if self.deadline + self.grace_s < now:  # we fell behind (loop stalled): no burst
             self.deadline = now + self.period
         self._schedule()
 
     def _schedule(self) -> None:
         loop = asyncio.get_running_loop()
         # call_at uses the loop clock (time.monotonic), the same as self.clock by default
-        self._timer = loop.call_at(self.deadline - TIMER_EARLY_S, self._fire)
+        self._timer = loop.call_at(self.deadline - self.window_s, self._window_opens)
 
     # ------------------------------------------------------------------ main
     async def run(self, stop: asyncio.Event) -> int:
