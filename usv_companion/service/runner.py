@@ -142,14 +142,15 @@ class CompanionService:
             if self.record_ticks:
                 self.latencies.append(self.clock() - now)
             return
-        # Pull the tick grid so that arrivals land `lead_s` before a deadline.
-        self._arrival, self._fresh = now, True
         if self.record_ticks:
             self.arrival_times.append(now)
-        P = self.period
-        err = (now + self.lead_s) - self.deadline
-        err = (err + 0.5 * P) % P - 0.5 * P
-        self.deadline += max(-PLL_MAX_SLEW_S, min(PLL_MAX_SLEW_S, PLL_GAIN * err))
+        if not self._fresh:  # the first sample since the last tick steers the grid
+            # Pull the tick grid so that arrivals land `lead_s` before a deadline.
+            P = self.period
+            err = (now + self.lead_s) - self.deadline
+            err = (err + 0.5 * P) % P - 0.5 * P
+            self.deadline += max(-PLL_MAX_SLEW_S, min(PLL_MAX_SLEW_S, PLL_GAIN * err))
+        self._arrival, self._fresh = now, True
         if now >= self.deadline - self.window_s:  # the window is open: use it now
             self._tick_now()
 
