@@ -8,7 +8,7 @@ MAVLink parsers and sequence numbers, and the clock:
   monotonic clock (`loop.call_at`, absolute times, so no drift). Where a step is longer
   than `PRECISE_PACING_MIN_STEP_S` (realtime), the timer is set early and the last
   fraction of a millisecond is slept (`sim_bridge.vehicle.pacing`), so ODOMETRY
-  leaves on the 10 ms grid to within the OS's wake-up latency, not epoll's 1 ms.
+  leaves on the 10 ms grid to within the OS's wake-up latency, not epoll's 1-2 ms.
   A backlog is worked off in bursts of at most `MAX_STEPS_PER_TICK`; more than
   `max_catchup_s` behind (e.g. the process was suspended), the schedule is re-anchored
   instead of sprinting.
@@ -38,7 +38,7 @@ from usv_companion.mavlink.codec import Decoder, Encoder, message_target
 from usv_companion.mavlink.link import Address
 
 MAX_STEPS_PER_TICK = 50
-PRECISE_PACING_MIN_STEP_S = 4 * TIMER_EARLY_S  # shorter steps: plain timers (speed-up)
+PRECISE_PACING_MIN_STEP_S = 3 * TIMER_EARLY_S  # shorter steps: plain timers (speed-up)
 """Paced catch-up burst: steps run back to back before the loop serves the socket again."""
 MAX_LOCKSTEP_BURST = 100
 """Lockstep: steps run back to back towards the next ODOMETRY before yielding."""
