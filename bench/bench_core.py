@@ -7,9 +7,11 @@ on the `trajectory` scenario with the `paper-5.2` disturbances and the AITSMC co
 1. One vehicle (FLOAT backend): wall of the closed loop / steps, and a breakdown
    (plant.step, pipeline.step_trajectory, ...) timed *inside* that loop by wrapping the
    real methods with a clock (separate runs, so the headline number carries no overhead).
-2. A batch (NUMPY backend, a list of seeds): microseconds per vehicle-step and
-   vehicle-steps per second, each batch size in its own child process (clean peak RSS),
-   and once more without OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE when they are set.
+2. A batch (a list of seeds): microseconds per vehicle-step and vehicle-steps per
+   second, each batch size in its own child process (clean peak RSS), on each batch
+   backend (`USV_SIM_KERNEL`: `c`, the model traced into C loops, the default where a
+   compiler exists; `numpy`, the array expressions), and once more without
+   OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE when they are set.
 3. `usv-sim scenario trajectory --json`: its `wall_time_s` and the whole process time.
 
 The machine is shared and noisy: every number is a median over repeats (min-max shown),
@@ -43,6 +45,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from sim_bridge import kernels
+from sim_bridge.batch_tick import CompiledTick
 from sim_bridge.disturbances import HeldNoise, load_disturbances
 from sim_bridge.plant import Plant
 from sim_bridge.scenario import load_scenario, run_scenario
@@ -71,6 +75,7 @@ COMPONENT_ORDER = (
     "trajectory.sample",
     "pipeline.forces",
     "metrics.update",
+    "compiled control tick",
     REST,
 )
 
@@ -89,7 +94,8 @@ def _component_targets(level: str) -> dict[str, tuple[type, str]]:
         "pipeline.step_trajectory": (ControlPipeline, "step_trajectory"),
         "trajectory.sample": (LissajousTrajectory, "sample"),
         "pipeline.forces": (ControlPipeline, "forces"),
-        "metrics.update": (MetricsAccumulator, "update"),
+        "metrics.update": (MetricsAccumulator, "accumulate"),
+        "compiled control tick": (CompiledTick, "step"),
     }
     sub = {
         "noise.at (in plant.step)": (HeldNoise, "at"),
@@ -314,9 +320,11 @@ def _mem_available_bytes() -> int | None:
 
 
 def bench_batch(
-    n: int, duration_s: float, repeats: int, env: dict[str, str] | None = None
+    n: int, duration_s: float, repeats: int, backend: str, env: dict[str, str] | None = None
 ) -> dict[str, Any]:
     """Run `batch_child` in a subprocess (env as given) and summarise per vehicle-step."""
+    env = dict(os.environ if env is None else env)
+    env[kernels.ENV_BACKEND] = backend
     spec = load_scenario(SCENARIO)
     steps = int(round(duration_s / spec.dt))
     cmd = [
@@ -339,6 +347,7 @@ def bench_batch(
             comps.setdefault(k, []).append(v * 1e6 / vs)
     return {
         "n": n,
+        "backend": backend,
         "duration_s": duration_s,
         "steps": steps,
         "us_per_vehicle_step": _stats(us),
@@ -430,17 +439,18 @@ def markdown(res: dict[str, Any]) -> str:
     lines += [
         f"| = vehicle-steps per second | {1e6 / scalar_us:,.0f} | |",
         "",
-        f"Batch, NUMPY backend, `run_scenario` with a list of N seeds, loop wall / (N x steps),"
+        "Batch, by backend (`USV_SIM_KERNEL`), `run_scenario` with a list of N seeds,"
+        " loop wall / (N x steps),"
         f" median of {res['batch'][0]['us_per_vehicle_step']['n'] if res['batch'] else 0} runs"
         " per size (each size in its own process; the speed-up divides by a one-vehicle FLOAT"
         " run of the same duration made just before each batch run; component columns in"
         " us / vehicle-step; page faults and the kernel's share of CPU time count the loop only):",
         "",
-        "| N | duration | us / vehicle-step (min-max) | vehicle-steps / s | CPU us / "
+        "| backend | N | duration | us / vehicle-step (min-max) | vehicle-steps / s | CPU us / "
         "vehicle-step | speed-up vs 1 "
-        "FLOAT vehicle | plant.step | noise.at | step_trajectory | metrics | setup s "
-        "| page faults / step | sys share of CPU | peak RSS MB | reference loop ms |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "FLOAT vehicle | plant.step | noise.at | step_trajectory | metrics | compiled tick "
+        "| setup s | page faults / step | sys share of CPU | peak RSS MB | reference loop ms |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     rows = [(b, "") for b in res["batch"]]
     rows += [(b, " (OPENBLAS vars unset)") for b in res.get("batch_openblas_unset", [])]
@@ -452,17 +462,19 @@ def markdown(res: dict[str, Any]) -> str:
             return f"{c[key]['median']:.3f}" if key in c else "n/a"
 
         lines.append(
-            f"| {b['n']}{label} | {b['duration_s']:g} s | {med} ({rng}) | "
+            f"| {b.get('backend', 'numpy')} | {b['n']}{label} | {b['duration_s']:g} s | "
+            f"{med} ({rng}) | "
             f"{b['vehicle_steps_per_s']['median']:,.0f} | "
             f"{b['cpu_us_per_vehicle_step']['median']:.3f} | "
             f"{b['speedup_vs_scalar']['median']:.1f}x | {cm('plant.step')} | "
             f"{cm('noise.at (in plant.step)')} | {cm('pipeline.step_trajectory')} | "
-            f"{cm('metrics.update')} | {b['setup_s']['median']:.2f} | "
+            f"{cm('metrics.update')} | {cm('compiled control tick')} | "
+            f"{b['setup_s']['median']:.2f} | "
             f"{b['minor_faults_per_step']['median']:.0f} | {b['sys_share']['median']:.0%} | "
             f"{b['maxrss_mb']:.0f} | {b['reference_ms']['median']:.1f} |"
         )
     for note in res.get("batch_skipped", []):
-        lines.append(f"| {note} |" + " |" * 14)
+        lines.append(f"| {note} |" + " |" * 16)
     lines += [
         "",
         f"One full run, `{cli['command']}`, median of {cli['wall_time_s']['n']} (reference loop "
@@ -511,6 +523,16 @@ def targets(res: dict[str, Any]) -> list[dict[str, Any]]:
                 "met": rate >= TARGET_VEH_STEPS_PER_S,
             }
         )
+        at_1000 = [b for b in res["batch"] if b["n"] == 1000]
+        for b in at_1000:
+            r = b["vehicle_steps_per_s"]["median"]
+            out.append(
+                {
+                    "target": f"(same, batch of 1000, {b.get('backend', 'numpy')} backend)",
+                    "measured": f"{r:,.0f} /s",
+                    "met": r >= TARGET_VEH_STEPS_PER_S,
+                }
+            )
         best_cpu = max(res["batch"], key=lambda b: 1e6 / b["cpu_us_per_vehicle_step"]["median"])
         cpu = 1e6 / best_cpu["cpu_us_per_vehicle_step"]["median"]
         out.append(
@@ -536,7 +558,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--repeats", type=int, help="repeats per measurement (default 5, quick 3)")
     p.add_argument(
-        "--sizes", type=int, nargs="+", help="batch sizes (default 1000 5000 10000 20000)"
+        "--sizes", type=int, nargs="+", help="C batch sizes (default 500 1000 5000 10000 20000)"
+    )
+    p.add_argument(
+        "--numpy-sizes", type=int, nargs="*", help="numpy batch sizes (default 1000 5000)"
     )
     p.add_argument("--batch-duration", type=float, help="simulated s per batch run (default 10)")
     p.add_argument("--child-batch", type=int, help=argparse.SUPPRESS)
@@ -547,7 +572,10 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(batch_child(a.child_batch, a.child_duration, a.child_repeats)))
         return 0
     repeats = a.repeats or (3 if a.quick else 5)
-    sizes = a.sizes or ([1000] if a.quick else [1000, 5000, 10000, 20000])
+    sizes = a.sizes or ([1000] if a.quick else [500, 1000, 5000, 10000, 20000])
+    np_sizes = a.numpy_sizes if a.numpy_sizes is not None else (
+        [1000] if a.quick else [1000, 5000])
+    plan = [("c", n) for n in sizes] + [("numpy", n) for n in np_sizes]
     batch_s = a.batch_duration or (2.0 if a.quick else 10.0)
     res: dict[str, Any] = {
         "mode": ("quick" if a.quick else "full") + f", {repeats} repeats",
@@ -557,15 +585,15 @@ def main(argv: list[str] | None = None) -> int:
     res["single"] = bench_single(5.0 if a.quick else 50.0, repeats)
     res["batch"], res["batch_skipped"] = [], []
     avail = _mem_available_bytes()
-    for n in sizes:
+    for backend, n in plan:
         if avail is not None and n * BYTES_PER_VEHICLE_GUESS > avail // 2:
-            res["batch_skipped"].append(f"{n}: skipped, not enough free memory")
+            res["batch_skipped"].append(f"{backend} {n}: skipped, not enough free memory")
             continue
-        res["batch"].append(bench_batch(n, batch_s, repeats))
+        res["batch"].append(bench_batch(n, batch_s, repeats, backend))
     if res["machine"]["openblas_env"] and res["batch"]:
         env = {k: v for k, v in os.environ.items() if k not in OPENBLAS_VARS}
         n = res["batch"][-1]["n"]
-        res["batch_openblas_unset"] = [bench_batch(n, batch_s, repeats, env)]
+        res["batch_openblas_unset"] = [bench_batch(n, batch_s, repeats, "numpy", env)]
     res["cli"] = bench_cli(repeats)
     res["loadavg_end"] = list(os.getloadavg())
     res["calibration_ms_end"] = calibration_ms()
