@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -203,3 +206,16 @@ def test_cache_dir_follows_xdg(monkeypatch, tmp_path):
     monkeypatch.delenv(kernels.ENV_CACHE, raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     assert kernels.cache_dir() == tmp_path / "usv-sim" / "kernels"
+
+
+def test_cli_reports_a_bad_backend_in_one_line(tmp_path):
+    env = {**os.environ, kernels.ENV_BACKEND: "bogus"}
+    p = subprocess.run(
+        [sys.executable, "-m", "sim_bridge.cli", "campaign", "--scenario", "trajectory",
+         "--controllers", "aitsmc", "--seeds", "2", "--workers", "1", "--duration", "0.5",
+         "--no-plots", "--out", str(tmp_path / "out")],
+        capture_output=True, text=True, timeout=120, env=env, check=False,
+    )
+    assert p.returncode == 2
+    assert "USV_SIM_KERNEL" in p.stderr and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
