@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from sim_bridge import kernels
-from usv_companion.core.trace import TraceNamespace, emit_c
+from usv_companion.core.trace import Graph, TraceError, TraceNamespace, emit_c
 from usv_companion.core.xp import Namespace
 from usv_companion.metrics import MetricsAccumulator
 from usv_companion.pipeline import BoatState, ControlPipeline, TickOutput
@@ -88,7 +88,8 @@ class CompiledTick:
             tick.variants[in_window] = bound
         return tick
 
-    def _trace(self, in_window: bool) -> kernels.BoundKernel | None:
+    def _source(self, in_window: bool) -> tuple[Graph, str]:
+        """Trace `control_tick` in its steady state; the C source of one variant."""
         T = TraceNamespace()
         g = T.graph
         pipe = ControlPipeline(self.pipe.cfg, self.pipe.vp, T)
@@ -107,16 +108,23 @@ class CompiledTick:
         ref = self.ref_type(*[g.scalar(f) for f in self.ref_type._fields])
         _, tau_u, tau_r = control_tick(pipe, acc, s, ref, self.tracking, dt, T, in_window)
         outputs = [tau_u, tau_r, *[getattr(traced_holders[id(h)], a) for h, a in self.slots]]
-        fn = kernels.load(emit_c(g, outputs, self.NAME), self.NAME)
+        return g, emit_c(g, outputs, self.NAME)
+
+    def _trace(self, in_window: bool) -> kernels.BoundKernel | None:
+        try:
+            g, source = self._source(in_window)
+        except TraceError as exc:
+            kernels.unavailable(f"cannot trace the control tick: {exc}")
+            return None
+        fn = kernels.load(source, self.NAME)
         if fn is None:
             return None
         n_in = len(g.inputs)
-        bound = kernels.BoundKernel(fn, self.n, n_in + len(g.params), len(outputs),
+        bound = kernels.BoundKernel(fn, self.n, n_in + len(g.params), 2 + len(self.slots),
                                     len(g.scalars))
         bound.bind_inputs(len(BoatState._fields), self.state)
-        if g.params:
-            self._params = np.ascontiguousarray(np.stack(g.params))
-            bound.bind_inputs(n_in, self._params)
+        if g.params:  # the bound kernel keeps the block alive
+            bound.bind_inputs(n_in, np.ascontiguousarray(np.stack(g.params)))
         bound.bind_outputs(0, self.thrust)
         bound.bind_outputs(2, self.state)  # in place: each vehicle reads before it writes
         return bound

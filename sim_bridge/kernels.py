@@ -15,6 +15,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -35,6 +36,7 @@ COMPILE_TIMEOUT_S = 120.0
 
 _warned = False
 _loaded: dict[str, ctypes.CDLL] = {}
+_failed: dict[str, str] = {}  # key -> why: a failed build is not retried in this process
 
 
 class KernelUnavailable(UsageError):
@@ -60,8 +62,8 @@ def cache_dir() -> Path:
 
 
 def _compiler() -> str | None:
-    cc = os.environ.get("CC", "cc")
-    return shutil.which(cc)
+    cc = shutil.which(os.environ.get("CC", "cc"))
+    return os.path.realpath(cc) if cc else None  # e.g. .../x86_64-linux-gnu-gcc-12
 
 
 def _build(source: str, lib: Path, cc: str) -> None:
@@ -79,29 +81,56 @@ def _build(source: str, lib: Path, cc: str) -> None:
         os.replace(out, lib)  # atomic: concurrent workers see a whole library or none
 
 
+def _key(source: str, cc: str | None) -> str:
+    parts = [source, *CFLAGS, cc or "", platform.machine(), sys.platform]
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:24]
+
+
+def library_path(source: str, name: str) -> Path:
+    """Where the compiled `source` is cached."""
+    return cache_dir() / f"{name}-{_key(source, _compiler())}.so"
+
+
+def _open(source: str, name: str, cc: str, key: str) -> ctypes.CDLL:
+    lib = cache_dir() / f"{name}-{key}.so"
+    if not lib.exists():
+        _build(source, lib, cc)
+        return ctypes.CDLL(str(lib))
+    try:
+        return ctypes.CDLL(str(lib))
+    except OSError:  # a damaged or foreign library in the cache: build it once more
+        lib.unlink(missing_ok=True)
+        _build(source, lib, cc)
+        return ctypes.CDLL(str(lib))
+
+
+def unavailable(reason: str) -> None:
+    """The C path cannot be used: an error with USV_SIM_KERNEL=c, else one warning."""
+    global _warned
+    if backend() == "c":
+        raise KernelUnavailable(f"C batch kernel unavailable: {reason}")
+    if not _warned:
+        _warned = True
+        print(f"usv-sim: C batch kernel unavailable ({reason}); using numpy", file=sys.stderr)
+
+
 def load(source: str, name: str) -> ctypes._CFuncPtr | None:  # type: ignore[name-defined]
     """The compiled function `name` of `source`, or None where the numpy path must run."""
-    global _warned
-    choice = backend()
-    if choice == "numpy":
+    if backend() == "numpy":
         return None
     cc = _compiler()
-    key = hashlib.sha256("\0".join([source, *CFLAGS, cc or ""]).encode()).hexdigest()[:24]
+    key = _key(source, cc)
     try:
+        if key in _failed:
+            raise OSError(_failed[key])
         if cc is None:
             raise OSError("no C compiler (set CC, or install cc)")
         if key not in _loaded:
-            lib = cache_dir() / f"{name}-{key}.so"
-            if not lib.exists():
-                _build(source, lib, cc)
-            _loaded[key] = ctypes.CDLL(str(lib))
+            _loaded[key] = _open(source, name, cc, key)
         fn = getattr(_loaded[key], name)
-    except (OSError, subprocess.SubprocessError) as exc:
-        if choice == "c":
-            raise KernelUnavailable(f"C batch kernel unavailable: {exc}") from exc
-        if not _warned:
-            _warned = True
-            print(f"usv-sim: C batch kernel unavailable ({exc}); using numpy", file=sys.stderr)
+    except (OSError, subprocess.SubprocessError, AttributeError) as exc:
+        _failed[key] = str(exc)
+        unavailable(str(exc))
         return None
     fn.restype = None
     fn.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
@@ -129,7 +158,7 @@ class BoundKernel:
         self.n = n
         self._in = (ctypes.c_void_p * n_inputs)()
         self._out = (ctypes.c_void_p * n_outputs)()
-        self._keep: dict[tuple[str, int], np.ndarray] = {}  # the tables point into these
+        self._keep: dict[tuple[str, int], np.ndarray] = {}  # row -> the block it points into
         self.scalars = np.zeros(max(n_scalars, 1))
         self._sc = self.scalars.ctypes.data
         self._in_p = ctypes.addressof(self._in)
@@ -143,7 +172,7 @@ class BoundKernel:
         base, stride = block.ctypes.data, block.strides[0]
         for j in range(block.shape[0]):
             table[start + j] = base + j * stride
-        self._keep[(tag, start)] = block
+            self._keep[(tag, start + j)] = block
 
     def bind_inputs(self, start: int, block: np.ndarray) -> None:
         self._bind(self._in, "in", start, block)

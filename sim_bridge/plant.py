@@ -21,7 +21,7 @@ import numpy as np
 from sim_bridge import kernels
 from sim_bridge.disturbances import NOISE_SIGNALS, DisturbanceModel, DisturbanceParams, HeldNoise
 from usv_companion.config.vehicle import VehicleParams
-from usv_companion.core.trace import TraceNamespace, emit_c
+from usv_companion.core.trace import TraceError, TraceNamespace, emit_c
 from usv_companion.core.xp import FLOAT, NUMPY, Namespace
 from usv_companion.model.hydrodynamics import LinearDampingFactors, surge_damping_coefficients
 
@@ -256,25 +256,31 @@ class Plant:
         Kernel inputs: the 13 state rows, tau_u, tau_r, the 5 noise signals, then the
         per-vehicle parameters the trace found; output: the 13 rows of the next state.
         """
+        if kernels.backend() == "numpy":
+            return None
         T = TraceNamespace()
         g, size = T.graph, self.batch_size
-        model = PlantModel(vp, DisturbanceModel(dist, vp.wind_geometry, T, size), T, size)
-        z = tuple(g.input(name) for name in STATE_FIELDS)
-        tau_u, tau_r = g.input("tau_u"), g.input("tau_r")
-        w = tuple(g.input(name) for name in NOISE_SIGNALS)
-        z1 = list(rk4_tuple(model.derivative, z, tau_u, tau_r, w, g.scalar("dt")))
-        z1[11] = T.clip(z1[11], -self.d_F_max, self.d_F_max)
-        z1[12] = T.clip(z1[12], -self.d_N_max, self.d_N_max)
-        fn = kernels.load(emit_c(g, z1, self.KERNEL_NAME), self.KERNEL_NAME)
+        try:
+            model = PlantModel(vp, DisturbanceModel(dist, vp.wind_geometry, T, size), T, size)
+            z = tuple(g.input(name) for name in STATE_FIELDS)
+            tau_u, tau_r = g.input("tau_u"), g.input("tau_r")
+            w = tuple(g.input(name) for name in NOISE_SIGNALS)
+            z1 = list(rk4_tuple(model.derivative, z, tau_u, tau_r, w, g.scalar("dt")))
+            z1[11] = T.clip(z1[11], -self.d_F_max, self.d_F_max)
+            z1[12] = T.clip(z1[12], -self.d_N_max, self.d_N_max)
+            source = emit_c(g, z1, self.KERNEL_NAME)
+        except TraceError as exc:
+            kernels.unavailable(f"cannot trace the plant: {exc}")
+            return None
+        fn = kernels.load(source, self.KERNEL_NAME)
         if fn is None:
             return None
         n_in = len(g.inputs)
         bound = kernels.BoundKernel(fn, size, n_in + len(g.params), N_STATE, len(g.scalars))
         self._held = np.zeros((n_in - N_STATE, size))  # tau_u, tau_r, noise (ZOH inputs)
         bound.bind_inputs(N_STATE, self._held)
-        if g.params:
-            self._params = np.ascontiguousarray(np.stack(g.params))
-            bound.bind_inputs(n_in, self._params)
+        if g.params:  # the bound kernel keeps the block alive
+            bound.bind_inputs(n_in, np.ascontiguousarray(np.stack(g.params)))
         self._held_noise: Any = None
         return bound
 

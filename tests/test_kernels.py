@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from sim_bridge import kernels
-from sim_bridge.batch_tick import CompiledTick
 from sim_bridge.campaign.uncertainty import perturbed_params
 from sim_bridge.disturbances import load_disturbances, preset_names
 from sim_bridge.plant import Plant
@@ -67,25 +66,34 @@ def test_c_backend_is_used_and_numpy_can_be_forced(monkeypatch, vehicle):
 
 
 def test_compiled_tick_state_written_back(monkeypatch, control, vehicle):
-    """After a run the Python objects hold the kernel's final state (e.g. for result())."""
-    built: list[CompiledTick] = []
-    orig = CompiledTick.build.__func__
+    """After a run the pipeline objects hold the kernel's final state: the same controller
+    and filter states as the numpy run, as arrays of their own."""
+    import sim_bridge.scenario as scenario
 
-    def spy(cls, *a, **kw):
-        tick = orig(cls, *a, **kw)
-        built.append(tick)
-        return tick
+    pipes: dict[str, list] = {"c": [], "numpy": []}
 
-    monkeypatch.setattr(CompiledTick, "build", classmethod(spy))
+    class Recorded(scenario.ControlPipeline):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            pipes[os.environ[kernels.ENV_BACKEND]].append(self)
+
+    monkeypatch.setattr(scenario, "ControlPipeline", Recorded)
     spec = load_scenario("trajectory")
-    out = _run(monkeypatch, "c", spec, control, vehicle, vehicle,
-               load_disturbances("paper-5.2"), [4, 5], duration_s=31.0)
-    assert built and built[0] is not None
-    tick = built[0]
-    assert tick.acc.ticks == 3100 and tick.acc.pos_n == 100  # t = 30.00 ... 30.99
-    np.testing.assert_allclose(out["iae_u"], tick.acc.iae_u)
-    assert isinstance(tick.pipe.controller.K1_u, np.ndarray)
-    assert not np.shares_memory(tick.pipe.controller.K1_u, tick.state)
+    args = (spec, control, vehicle, vehicle, load_disturbances("paper-5.2"), [4, 5])
+    _run(monkeypatch, "c", *args, duration_s=31.0)
+    _run(monkeypatch, "numpy", *args, duration_s=31.0)
+    c, ref = pipes["c"][0], pipes["numpy"][0]
+    compared = 0
+    for hc, hr in zip(c.state_holders(), ref.state_holders()):
+        for a in hc.STATE:
+            vc, vr = getattr(hc, a), getattr(hr, a)
+            if isinstance(vr, np.ndarray):
+                assert isinstance(vc, np.ndarray) and vc.flags.owndata, a
+                np.testing.assert_allclose(vc, vr, rtol=1e-9, atol=1e-12, err_msg=a)
+                compared += 1
+            else:
+                assert vc == vr, a
+    assert compared >= 8  # e_I_u, e_I_psi, K1_u, K1_psi, unwrapped psi, 2 x 2 filter states
 
 
 def _probe(xp, x, y):
@@ -96,6 +104,11 @@ def _probe(xp, x, y):
         (x != y) & (y <= 1.0), x == y, xp.atan2(y, x), xp.sqrt(xp.abs(y)) / (x + 1.0),
         xp.isfinite(x), xp.atan(x), xp.tan(y) - xp.exp(-xp.abs(x)), xp.ceil(x) * 0.5,
         -x + 3.0 * y, 1.0 / y, 2.0 - x,
+        # literals that equal a node index or each other as Python numbers (1 == 1.0,
+        # 0.0 == -0.0) must stay distinct operations
+        x + 1.0, x + 0.0, x * 0.0, x * -0.0, xp.maximum(x, 0.0), xp.maximum(x, 1.0),
+        # numpy computes these powers as sqrt and a square
+        x ** 0.5, x ** 2,
     )
 
 
@@ -116,6 +129,7 @@ def test_traced_operations_match_numpy_elementwise():
     bound()
     with np.errstate(all="ignore"):
         expected = _probe(NUMPY, x, y)
+    assert len(outs) == len(expected) == 27
     libm = {6, 10, 13, 14}  # pow, atan2, atan, tan/exp: numpy's SIMD versions differ by 1 ulp
     for j, e in enumerate(expected):
         e = np.asarray(e, dtype=float)
@@ -123,6 +137,9 @@ def test_traced_operations_match_numpy_elementwise():
             np.testing.assert_allclose(block_out[j], e, rtol=1e-15, atol=0, err_msg=str(j))
         else:
             np.testing.assert_array_equal(block_out[j], e, err_msg=str(j))
+            both = ~np.isnan(e)  # and the sign of every zero
+            np.testing.assert_array_equal(np.signbit(block_out[j][both]), np.signbit(e[both]),
+                                          err_msg=f"sign of {j}")
 
 
 def test_trace_refuses_what_c_cannot_express():
@@ -219,3 +236,64 @@ def test_cli_reports_a_bad_backend_in_one_line(tmp_path):
     assert p.returncode == 2
     assert "USV_SIM_KERNEL" in p.stderr and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_a_failed_build_is_not_retried(monkeypatch, tmp_path):
+    cc = tmp_path / "countingcc"
+    calls = tmp_path / "calls"
+    cc.write_text(f"#!/bin/sh\necho x >> {calls}\nexit 1\n")
+    cc.chmod(0o755)
+    monkeypatch.setenv(kernels.ENV_CACHE, str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(cc))
+    monkeypatch.setattr(kernels, "_loaded", {})
+    monkeypatch.setattr(kernels, "_failed", {})
+    monkeypatch.setattr(kernels, "_warned", True)
+    for _ in range(3):  # e.g. the batches of a campaign, one after the other
+        assert kernels.load("void g(void) {}\n", "g") is None
+    assert calls.read_text().count("x") == 1
+
+
+def test_a_damaged_cached_library_is_rebuilt(monkeypatch, tmp_path):
+    monkeypatch.setenv(kernels.ENV_CACHE, str(tmp_path))
+    monkeypatch.setenv(kernels.ENV_BACKEND, "c")
+    monkeypatch.setattr(kernels, "_loaded", {})
+    src = "void h(long n, double **in, double **out, const double *sc) {}\n"
+    lib = kernels.library_path(src, "h")
+    lib.write_bytes(b"not a shared object")  # e.g. truncated, or from another machine
+    assert kernels.load(src, "h") is not None
+    assert lib.read_bytes()[:4] == b"\x7fELF"
+
+
+def test_an_untraceable_model_falls_back_to_numpy(monkeypatch, vehicle, capsys):
+    from sim_bridge import plant as plant_mod
+
+    def branchy(self, z, tau_u, tau_r, w):
+        if z[3] > 0.0:  # a Python branch on data: fine on floats, not traceable
+            pass
+        return orig(self, z, tau_u, tau_r, w)
+
+    orig = plant_mod.PlantModel.derivative
+    monkeypatch.setattr(plant_mod.PlantModel, "derivative", branchy)
+    monkeypatch.setattr(kernels, "_warned", False)
+    dist = load_disturbances("calm")
+    monkeypatch.setenv(kernels.ENV_BACKEND, "auto")
+    p = Plant(vehicle, dist, [1, 2], NUMPY)
+    assert p._kernel is None and "cannot trace the plant" in capsys.readouterr().err
+    monkeypatch.setenv(kernels.ENV_BACKEND, "c")
+    with pytest.raises(kernels.KernelUnavailable, match="branch"):
+        Plant(vehicle, dist, [1, 2], NUMPY)
+
+
+def test_where_on_a_per_vehicle_condition():
+    T = TraceNamespace()
+    g = T.graph
+    cond = np.array([1.0, 0.0, 1.0])
+    out = T.where(cond > 0.5, g.input("a"), -1.0)
+    fn = kernels.load(emit_c(g, [out], "sel"), "sel")
+    bound = kernels.BoundKernel(fn, 3, 2, 1, 0)
+    bound.bind_inputs(0, np.array([[5.0, 6.0, 7.0]]))
+    bound.bind_inputs(1, np.ascontiguousarray(np.stack(g.params)))
+    res = np.zeros((1, 3))
+    bound.bind_outputs(0, res)
+    bound()
+    np.testing.assert_array_equal(res[0], [5.0, -1.0, 7.0])

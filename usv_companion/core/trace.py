@@ -25,7 +25,8 @@ import numpy as np
 
 from usv_companion.core.xp import TWO_PI
 
-Arg = Any  # int (index of a Node in the graph) or float (a literal)
+Arg = Any  # int: index of a Node in the graph; str: a literal, as float.hex() (exact, and
+# never equal to a node index, so 1.0 and node 1, or 0.0 and -0.0, cannot be confused)
 
 _BINARY_C = {
     "add": "({0} + {1})",
@@ -82,6 +83,7 @@ class Graph:
     inputs: list[str] = field(default_factory=list)  # per-vehicle arrays given per call
     params: list[np.ndarray] = field(default_factory=list)  # per-vehicle constants
     _param_ids: dict[int, int] = field(default_factory=dict)
+    _param_sources: list[np.ndarray] = field(default_factory=list)  # keeps each id() valid
     scalars: list[str] = field(default_factory=list)  # one value for all vehicles, per call
 
     def node(self, op: str, args: tuple[Arg, ...]) -> Node:
@@ -108,6 +110,7 @@ class Graph:
             j = len(self.params)
             self.params.append(np.ascontiguousarray(values, dtype=float))
             self._param_ids[id(values)] = j
+            self._param_sources.append(values)
         return self.node("param", (j,))
 
 
@@ -117,10 +120,10 @@ def _arg(g: Graph, x: Any) -> Arg:
             raise TraceError("nodes of two different traces combined")
         return x.i
     if isinstance(x, bool | int | float | np.floating | np.integer | np.bool_):
-        return float(x)
+        return float(x).hex()
     if isinstance(x, np.ndarray):
         if x.ndim == 0:
-            return float(x)
+            return float(x).hex()
         if x.ndim == 1:
             return g.param(x).i
     raise TraceError(f"cannot trace an operand of type {type(x).__name__}")
@@ -165,6 +168,13 @@ class Node:
         return _op("div", o, self)
 
     def __pow__(self, o: Any) -> Node:
+        # numpy computes x ** 0.5 as sqrt(x) and x ** 2 as x * x (they differ from pow at
+        # -0.0 and -inf); do the same
+        if isinstance(o, float | int) and not isinstance(o, bool):
+            if o == 0.5:
+                return _op("sqrt", self)
+            if o == 2:
+                return _op("mul", self, self)
         return _op("pow", self, o)
 
     def __rpow__(self, o: Any) -> Node:
@@ -231,23 +241,31 @@ def _binary(op: str) -> Any:
     return staticmethod(f)
 
 
-class _FloatFallback:
-    """Operations on two literals during a trace (no node needed)."""
+def _np_scalar(f: Any) -> Any:
+    def g(*xs: float) -> float:
+        with np.errstate(all="ignore"):
+            return float(f(*xs))
 
-    abs = staticmethod(abs)
-    sqrt = staticmethod(math.sqrt)
-    sin = staticmethod(math.sin)
-    cos = staticmethod(math.cos)
-    tan = staticmethod(math.tan)
-    atan = staticmethod(math.atan)
-    exp = staticmethod(math.exp)
-    ceil = staticmethod(lambda x: float(math.ceil(x)))
-    sign = staticmethod(lambda x: float(np.sign(x)))
-    isfinite = staticmethod(lambda x: float(math.isfinite(x)))
-    atan2 = staticmethod(math.atan2)
-    copysign = staticmethod(math.copysign)
-    minimum = staticmethod(lambda a, b: float(np.minimum(a, b)))
-    maximum = staticmethod(lambda a, b: float(np.maximum(a, b)))
+    return staticmethod(g)
+
+
+class _FloatFallback:
+    """Operations on literals only during a trace: numpy's scalar results (NaN, not errors)."""
+
+    abs = _np_scalar(np.abs)
+    sqrt = _np_scalar(np.sqrt)
+    sin = _np_scalar(np.sin)
+    cos = _np_scalar(np.cos)
+    tan = _np_scalar(np.tan)
+    atan = _np_scalar(np.arctan)
+    exp = _np_scalar(np.exp)
+    ceil = _np_scalar(np.ceil)
+    sign = _np_scalar(np.sign)
+    isfinite = _np_scalar(np.isfinite)
+    atan2 = _np_scalar(np.arctan2)
+    copysign = _np_scalar(np.copysign)
+    minimum = _np_scalar(np.minimum)
+    maximum = _np_scalar(np.maximum)
 
 
 _FLOAT_FALLBACK = _FloatFallback()
@@ -278,9 +296,11 @@ class TraceNamespace:
 
     @staticmethod
     def where(cond: Any, a: Any, b: Any) -> Any:
-        if not isinstance(cond, Node):
-            return a if cond else b
-        return _op("where", cond, a, b)
+        if isinstance(cond, Node) or np.ndim(cond) > 0:  # per vehicle: a select in C
+            if not any(isinstance(x, Node) for x in (cond, a, b)):
+                return np.where(cond, a, b)
+            return _op("where", cond, a, b)
+        return a if cond else b
 
     def clip(self, x: Any, lo: Any, hi: Any) -> Any:
         """As `NUMPY.clip`: minimum(maximum(x, lo), hi)."""
@@ -317,12 +337,14 @@ class TraceNamespace:
         return x
 
 
-def _c_literal(x: float) -> str:
+def _c_literal(hexed: str) -> str:
+    """A literal as C: hexadecimal float (exact), or NAN / INFINITY."""
+    x = float.fromhex(hexed)
     if math.isnan(x):
         return "NAN"
     if math.isinf(x):
         return "INFINITY" if x > 0 else "(-INFINITY)"
-    return f"({float(x).hex()})"
+    return f"({hexed})"
 
 
 def _live(graph: Graph, outputs: Sequence[Arg]) -> list[bool]:
