@@ -1,23 +1,168 @@
-"""Realtime tick timing of the service over real UDP: samples trigger ticks, at most one
-per control period, and the grid keeps ticking when samples stop."""
+"""Realtime tick timing of the service: samples trigger ticks, one per control period.
+
+The window logic (`CompanionService._on_sample`, `_window_opens`, `_window_closes`,
+`_tick_now`) is driven deterministically on a simulated clock and event loop (timers
+fire late as epoll's do); one test runs it for real over UDP.
+"""
 
 from __future__ import annotations
 
 import asyncio
+import heapq
+import itertools
 import math
 import socket
 import statistics
 import time
 from dataclasses import replace
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from usv_companion.config.companion import load_companion
 from usv_companion.mavlink.codec import Encoder
-from usv_companion.service.runner import GRACE_FRACTION, WINDOW_FRACTION, CompanionService
+from usv_companion.service import runner
+from usv_companion.service.runner import CompanionService
 
 PERIOD = 0.01
+TIMER_LATE_S = 0.0007  # asyncio timers fire this late (epoll's millisecond rounding)
+
+
+class _Handle:
+    def __init__(self) -> None:
+        self.cancelled = False
+
+    def cancel(self) -> None:
+        self.cancelled = True
+
+
+class FakeLoop:
+    """call_at on a simulated clock."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+        self._q: list[tuple[float, int, _Handle, object]] = []
+        self._seq = itertools.count()
+
+    def time(self) -> float:
+        return self.t
+
+    def call_at(self, when: float, cb) -> _Handle:
+        h = _Handle()
+        heapq.heappush(self._q, (when + TIMER_LATE_S, next(self._seq), h, cb))
+        return h
+
+    def next_time(self) -> float:
+        while self._q and self._q[0][2].cancelled:
+            heapq.heappop(self._q)
+        return self._q[0][0] if self._q else math.inf
+
+    def fire(self) -> None:
+        _, _, h, cb = heapq.heappop(self._q)
+        cb()
+
+
+class Ticks(list):
+    """(time, latency or None when the tick had no fresh sample) per tick."""
+
+    def after(self, t0: float) -> tuple[list[float], list[float | None]]:
+        rows = [r for r in self if r[0] >= t0]
+        return [r[0] for r in rows], [r[1] for r in rows]
+
+
+@pytest.fixture
+def sim(monkeypatch):
+    loop = FakeLoop()
+    monkeypatch.setattr(runner.asyncio, "get_running_loop", lambda: loop)
+    cfg = load_companion()
+    cfg = replace(cfg, settings=replace(cfg.settings, timing="realtime"))
+    svc = CompanionService(cfg, clock=loop.time)
+    ticks = Ticks()
+
+    def record(now: float) -> None:  # timing only: the core is tested elsewhere
+        ticks.append((now, now - svc._arrival if svc._fresh else None))
+
+    svc._safe_tick = record
+
+    def run(arrivals, until, stall=None):
+        """Deliver samples at `arrivals`; `stall` = (t0, t1): the loop is blocked then."""
+        pending = sorted(arrivals)
+        i = 0
+        svc.start_realtime()
+        while True:
+            t_arr = pending[i] if i < len(pending) else math.inf
+            t_timer = loop.next_time()
+            t = min(t_arr, t_timer)
+            if t > until:
+                break
+            if stall is not None and stall[0] <= t < stall[1]:
+                t = stall[1]  # events wait for the loop; their order is kept
+            loop.t = max(loop.t, t)
+            if t_arr <= t_timer:
+                i += 1
+                svc._on_sample(loop.t)
+            else:
+                loop.fire()
+        return ticks
+
+    return run
+
+
+def _stream(phase, rate_hz=100.0, seconds=2.0, jitter_s=0.0002, seed=0):
+    rng = np.random.default_rng(seed)
+    n = int(seconds * rate_hz)
+    return list(phase + np.arange(n) / rate_hz + rng.normal(0.0, jitter_s, n))
+
+
+@pytest.mark.parametrize("phase", [k * PERIOD / 10 for k in range(10)])
+def test_any_start_phase_locks_with_each_sample_used_on_arrival(sim, phase):
+    ticks, lat = sim(_stream(phase + 0.3), until=2.3).after(1.3)
+    assert len(ticks) == pytest.approx(100, abs=2)
+    assert None not in lat  # every tick had a fresh sample
+    assert max(lat) < 1e-9  # ... and ran the moment it arrived
+
+
+@pytest.mark.parametrize("delay", [0.3 * PERIOD, 0.5 * PERIOD, 0.9 * PERIOD, 1.4 * PERIOD])
+def test_one_late_sample_does_not_move_the_lock(sim, delay):
+    arrivals = _stream(0.0)
+    arrivals[100] += delay
+    rec = sim(arrivals, until=2.0)
+    ticks, lat = rec.after(1.1)
+    assert None not in lat and max(lat) < 1e-9
+    assert len(rec) == pytest.approx(200, abs=3)
+
+
+@pytest.mark.parametrize("rate_hz", [98.5, 101.5])
+def test_a_slightly_different_stream_rate_is_followed(sim, rate_hz):
+    ticks, lat = sim(_stream(0.002, rate_hz=rate_hz, seconds=3.0), until=2.9).after(1.4)
+    assert len(ticks) / 1.5 == pytest.approx(rate_hz, rel=0.01)
+    assert None not in lat and max(lat) < 1e-9
+
+
+def test_a_flood_does_not_speed_the_loop_up(sim):
+    ticks, _ = sim([k * PERIOD / 10 for k in range(2000)], until=2.0).after(0.0)
+    assert len(ticks) == pytest.approx(200, abs=2)
+    # one tick per window, never two (the first window starts mid-period)
+    assert np.diff(ticks[1:]).min() > 0.99 * PERIOD
+
+
+def test_without_samples_the_grid_keeps_ticking(sim):
+    ticks, lat = sim([], until=1.0).after(0.0)
+    assert len(ticks) == pytest.approx(100, abs=2)
+    assert set(lat) == {None}
+    assert np.diff(ticks) == pytest.approx(PERIOD, abs=1e-9)
+
+
+def test_a_stalled_loop_does_not_burst_afterwards(sim):
+    rec = sim(_stream(0.0), until=2.0, stall=(1.0, 1.5))
+    assert len([t for t, _ in rec if 1.5 <= t < 1.5 + PERIOD]) <= 1
+    ticks, lat = rec.after(1.7)
+    assert len(ticks) == pytest.approx(30, abs=2)
+    assert None not in lat and max(lat) < 1e-9
+
+
+# ---------------------------------------------------------------- over real UDP
 NAN21 = [math.nan] * 21
 
 
@@ -33,7 +178,7 @@ def _heartbeat() -> mavlink.MAVLink_message:
         mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, mavlink.MAV_STATE_ACTIVE, 3)
 
 
-async def _run(pattern: str, seconds: float) -> CompanionService:
+async def _udp_run(seconds: float, per_period: int) -> tuple[CompanionService, float]:
     cfg = load_companion()
     cfg = replace(cfg, settings=replace(cfg.settings, link="udpin:127.0.0.1:0",
                                         timing="realtime"))
@@ -42,63 +187,33 @@ async def _run(pattern: str, seconds: float) -> CompanionService:
     task = asyncio.create_task(svc.run(stop))
     while svc.link.local_address is None:
         await asyncio.sleep(0.005)
-    port = svc.link.local_address[1]
+    dest = ("127.0.0.1", svc.link.local_address[1])
     enc = Encoder(1, 1)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setblocking(False)
-    dest = ("127.0.0.1", port)
     sock.sendto(enc.encode(_heartbeat()), dest)
-    await asyncio.sleep(0.3)  # let the phase lock settle on the first samples
+    await asyncio.sleep(0.3)
     svc.record_ticks = True
     t0 = time.monotonic()
     k = 0
-    while (now := time.monotonic()) - t0 < seconds:
-        if pattern == "steady":
+    while time.monotonic() - t0 < seconds:
+        for _ in range(per_period):
             k += 1
-            sock.sendto(enc.encode(_odometry(k * PERIOD)), dest)
-            await asyncio.sleep(max(0.0, t0 + k * PERIOD - time.monotonic()))
-        elif pattern == "flood":  # ten samples per period, in bursts
-            for _ in range(10):
-                k += 1
-                sock.sendto(enc.encode(_odometry(k * PERIOD / 10)), dest)
-            await asyncio.sleep(PERIOD)
-        else:  # silent
-            await asyncio.sleep(0.05)
-        if now - t0 > 0.1 and pattern != "silent" and k % 50 == 0:
-            sock.sendto(enc.encode(_heartbeat()), dest)
+            sock.sendto(enc.encode(_odometry(k * PERIOD / per_period)), dest)
+        await asyncio.sleep(max(0.0, t0 + (k // per_period) * PERIOD - time.monotonic()))
     elapsed = time.monotonic() - t0
     svc.record_ticks = False
-    svc.elapsed = elapsed  # type: ignore[attr-defined]
     stop.set()
     await task
     sock.close()
-    return svc
+    return svc, elapsed
 
 
-def _rate(svc: CompanionService) -> float:
-    return len(svc.tick_times) / svc.elapsed  # type: ignore[attr-defined]
-
-
-def test_samples_trigger_ticks_at_the_control_rate():
-    svc = asyncio.run(_run("steady", 2.0))
-    assert _rate(svc) == pytest.approx(100.0, rel=0.1)
-    # each tick used a fresh sample as it arrived (not at a later grid point)
-    assert len(svc.latencies) >= 0.9 * len(svc.tick_times)
-    assert statistics.median(svc.latencies) < 0.002
-    periods = [b - a for a, b in zip(svc.tick_times, svc.tick_times[1:])]
-    assert statistics.median(periods) == pytest.approx(PERIOD, abs=0.001)
-
-
-def test_a_flood_of_samples_does_not_speed_the_loop_up():
-    svc = asyncio.run(_run("flood", 2.0))
-    assert len(svc.arrival_times) > 5 * len(svc.tick_times)  # the flood reached the service
-    assert _rate(svc) == pytest.approx(100.0, rel=0.15)
-    periods = [b - a for a, b in zip(svc.tick_times, svc.tick_times[1:])]
-    # never two ticks in one window: they are at least P - WINDOW - GRACE apart
-    assert min(periods) > (1.0 - WINDOW_FRACTION - GRACE_FRACTION) * PERIOD - 0.0005
-
-
-def test_ticks_continue_without_samples():
-    svc = asyncio.run(_run("silent", 1.0))
-    assert _rate(svc) == pytest.approx(100.0, rel=0.15)
-    assert not svc.latencies
+@pytest.mark.parametrize("per_period", [1, 10])
+def test_over_udp_the_loop_runs_at_the_control_rate(per_period):
+    svc, elapsed = asyncio.run(_udp_run(2.0, per_period))
+    assert len(svc.arrival_times) >= 0.8 * per_period * len(svc.tick_times)
+    assert len(svc.tick_times) / elapsed == pytest.approx(100.0, rel=0.15)
+    if per_period == 1:  # samples are used as they arrive, not at a later grid point
+        assert len(svc.latencies) >= 0.9 * len(svc.tick_times)
+        assert statistics.median(svc.latencies) < 0.002

@@ -1,22 +1,24 @@
 """The asyncio shell around `CompanionCore`: bytes in and out, clocks, nothing else.
 
-Realtime timing: ticks on a fixed-rate grid on the monotonic clock, triggered by the
-samples. Tick k may happen in the window [deadline_k - WINDOW, deadline_k + GRACE]: a
-fresh odometry sample inside it is used at once (odometry-to-command latency = compute
-time), and if none arrives the tick happens at the window's end with the last sample
-(the core's staleness failsafe then commands neutral). A slow phase-locked loop pulls
-the grid so that samples land `LEAD` before the deadline, in the middle of the window,
-so the tick period follows the autopilot's stream without ever running faster than
-the control rate: at most one tick per window, whatever a flood of samples does, and
-a sample between windows waits for the next one to open. The loop never blocks or
-spins waiting for a deadline. Odometry timing: one tick per accepted sample, timed by
-the samples' own timestamps (lockstep SITL, speed-up).
+Realtime timing: the time axis is tiled into windows of one control period P around
+grid points D_k, [D_k - P/2, D_k + P/2), and each window gets exactly one tick: at the
+first odometry sample that arrives in it (odometry-to-command latency = compute time),
+or at its end with the last sample if none came (the core's staleness failsafe then
+commands neutral). Further samples in the same window only refresh the data, so a
+flood cannot make the loop run faster than the control rate. Since every arrival
+falls in exactly one window, a steady stream is used the moment each sample arrives
+whatever its phase; a slow phase-locked loop (once per window, on the mean arrival
+offset) keeps the samples mid-window, away from the edges where jitter could put two
+in one window. The loop never blocks or spins waiting for a deadline. Odometry
+timing: one tick per accepted sample, timed by the samples' own timestamps (lockstep
+SITL, speed-up).
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -32,13 +34,9 @@ from usv_companion.service.sdnotify import Notifier
 log = logging.getLogger("usv_companion")
 
 HOUSEKEEPING_HZ = 20.0
-PLL_GAIN = 0.05  # fraction of the phase error corrected per sample
-PLL_MAX_SLEW_S = 0.0002  # at most this much phase correction per sample
-# Tick window, as fractions of the control period: opens WINDOW before the deadline,
-# closes GRACE after it; samples are steered to land LEAD before the deadline.
-WINDOW_FRACTION = 0.5
-GRACE_FRACTION = 0.2
-LEAD_FRACTION = 0.25
+PLL_GAIN = 0.05  # fraction of the phase error corrected per window
+PLL_MAX_SLEW_S = 0.0002  # at most this much phase correction per window
+HALF_WINDOW_FRACTION = 0.5  # a window spans D +/- this fraction of the period: they tile
 SHUTDOWN_FLUSH_S = 0.05
 
 
@@ -68,11 +66,12 @@ class CompanionService:
         self.record_ticks = False
         self.arrival_times: list[float] = []  # odometry arrivals (realtime, when recording)
         self.latencies: list[float] = []  # sample arrival -> command sent, odometry timing
-        self.window_s = WINDOW_FRACTION * self.period
-        self.grace_s = GRACE_FRACTION * self.period
-        self.lead_s = LEAD_FRACTION * self.period
+        self.half_window_s = HALF_WINDOW_FRACTION * self.period
         self._arrival = 0.0
         self._fresh = False
+        self._ticked = False  # the current window had its tick
+        self._offset_sum = 0.0  # arrivals in the current window, relative to its D
+        self._offset_n = 0
         self.sent_messages = 0
         self.notifier = Notifier()
         self._next_watchdog = 0.0
@@ -144,14 +143,12 @@ class CompanionService:
             return
         if self.record_ticks:
             self.arrival_times.append(now)
-        if not self._fresh:  # the first sample since the last tick steers the grid
-            # Pull the tick grid so that arrivals land `lead_s` before a deadline.
-            P = self.period
-            err = (now + self.lead_s) - self.deadline
-            err = (err + 0.5 * P) % P - 0.5 * P
-            self.deadline += max(-PLL_MAX_SLEW_S, min(PLL_MAX_SLEW_S, PLL_GAIN * err))
         self._arrival, self._fresh = now, True
-        if now >= self.deadline - self.window_s:  # the window is open: use it now
+        if now >= self.deadline + self.half_window_s:  # the window-end timer is late
+            self._advance(now)  # its window is over; this sample ticks the one it is in
+        self._offset_sum += now - self.deadline
+        self._offset_n += 1
+        if not self._ticked:
             self._tick_now()
 
     # ------------------------------------------------------------------ ticks
@@ -190,25 +187,16 @@ class CompanionService:
             self._timer.cancel()
             self._timer = None
 
-    def _window_opens(self) -> None:
-        """Timer at deadline - WINDOW: a sample held since the last window is used now."""
+    def _window_ends(self) -> None:
+        """Timer at D + P/2: a window without a sample ticks with what the core has."""
         self._cancel_timer()
         if self.stopping:
             return
-        if self._fresh:
+        if not self._ticked:
             self._tick_now()
-            return
-        loop = asyncio.get_running_loop()
-        self._timer = loop.call_at(self.deadline + self.grace_s, self._window_closes)
-
-    def _window_closes(self) -> None:
-        """Timer at deadline + GRACE: no sample came, tick with what the core has."""
-        self._cancel_timer()
-        if not self.stopping:
-            self._tick_now()
+        self._advance(self.clock())
 
     def _tick_now(self) -> None:
-        self._cancel_timer()
         now = self.clock()
         if self.record_ticks:
             self.tick_times.append(now)
@@ -217,15 +205,33 @@ class CompanionService:
             if self.record_ticks:
                 self.latencies.append(self.clock() - self._arrival)
             self._fresh = False
-        self.deadline += self.period
-        if self.deadline + self.grace_s < now:  # we fell behind (loop stalled): no burst
-            self.deadline = now + self.period
+        self._ticked = True
+
+    def _advance(self, now: float) -> None:
+        """Move to the window that contains `now` (the next one, or later after a stall),
+        pulling the grid by the mean arrival offset of the window that ends."""
+        d = self.deadline + self.period
+        if self._offset_n:
+            err = self._offset_sum / self._offset_n
+            d += max(-PLL_MAX_SLEW_S, min(PLL_MAX_SLEW_S, PLL_GAIN * err))
+        if d + self.half_window_s <= now:  # fell behind: skip windows, keep the phase
+            d += self.period * (math.floor((now - (d + self.half_window_s)) / self.period) + 1)
+        self.deadline = d
+        self._ticked = False
+        self._offset_sum, self._offset_n = 0.0, 0
+        self._schedule()
+
+    def start_realtime(self) -> None:
+        """The first window is centred on now."""
+        self.deadline = self.clock()
+        self._ticked = False
         self._schedule()
 
     def _schedule(self) -> None:
+        self._cancel_timer()
         loop = asyncio.get_running_loop()
         # call_at uses the loop clock (time.monotonic), the same as self.clock by default
-        self._timer = loop.call_at(self.deadline - self.window_s, self._window_opens)
+        self._timer = loop.call_at(self.deadline + self.half_window_s, self._window_ends)
 
     # ------------------------------------------------------------------ main
     async def run(self, stop: asyncio.Event) -> int:
@@ -235,8 +241,7 @@ class CompanionService:
         self.notifier.ready()
         self.send(self.core.periodic(self.clock()))
         if self.cfg.settings.timing == "realtime":
-            self.deadline = self.clock() + self.period
-            self._schedule()
+            self.start_realtime()
         housekeeping = asyncio.create_task(self._housekeeping(stop))
         try:
             await stop.wait()
