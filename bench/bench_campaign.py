@@ -24,14 +24,14 @@ import json
 import os
 import re
 import resource
-import shutil
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+from _common import stats, usv_sim_cmd  # noqa: E402  (bench/ is on sys.path)
 
 from sim_bridge.disturbances import load_disturbances
 from sim_bridge.scenario import load_scenario, run_scenario
@@ -49,10 +49,6 @@ TARGET_S = 20.0
 LOOP_RE = re.compile(r"\(([\d,]+) vehicle-steps\) in ([\d.]+) s")
 
 
-def _stats(xs: list[float]) -> dict[str, Any]:
-    return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "n": len(xs)}
-
-
 def scalar_rate(repeats: int) -> dict[str, Any]:
     """One FLOAT vehicle, the full 200 s trajectory run: steps per second of the loop."""
     spec = load_scenario(SCENARIO)
@@ -62,21 +58,13 @@ def scalar_rate(repeats: int) -> dict[str, Any]:
     steps = int(round(spec.duration_s / spec.dt))
     walls = [run_scenario(spec, cfg, vp, vp, dist, 0).metrics["wall_time_s"]
              for _ in range(repeats)]
-    return {"steps": steps, "wall_s": _stats(walls),
-            "steps_per_s": _stats([steps / w for w in walls])}
-
-
-def _usv_sim() -> list[str]:
-    exe = Path(sys.executable).parent / "usv-sim"
-    if exe.exists():
-        return [str(exe)]
-    found = shutil.which("usv-sim")
-    return [found] if found else [sys.executable, "-m", "sim_bridge.cli"]
+    return {"steps": steps, "wall_s": stats(walls),
+            "steps_per_s": stats([steps / w for w in walls])}
 
 
 def campaign_command(seeds: int, workers: int, out: Path) -> list[str]:
     return [
-        *_usv_sim(), "campaign", "--scenario", SCENARIO, "--controllers", CONTROLLER,
+        *usv_sim_cmd(), "campaign", "--scenario", SCENARIO, "--controllers", CONTROLLER,
         "--seeds", str(seeds), "--workers", str(workers), "--batch-size", str(BATCH_SIZE),
         "--no-plots", "--out", str(out),
     ]
@@ -100,13 +88,13 @@ def bench_campaign(seeds: int, workers: int, repeats: int) -> dict[str, Any]:
                 raise RuntimeError(f"unexpected campaign output: {out.stdout[:500]}")
             vsteps = int(m.group(1).replace(",", ""))
             loops.append(float(m.group(2)))
-    shown = ["usv-sim", *cmd[len(_usv_sim()):]]
+    shown = ["usv-sim", *cmd[len(usv_sim_cmd()):]]
     shown[shown.index("--out") + 1] = "DIR"
     return {
         "command": " ".join(shown), "seeds": seeds, "workers": workers,
-        "vehicle_steps": vsteps, "process_s": _stats(procs), "loop_s": _stats(loops),
-        "cpu_s": _stats(cpus),
-        "vehicle_steps_per_s": _stats([vsteps / p for p in procs]),
+        "vehicle_steps": vsteps, "process_s": stats(procs), "loop_s": stats(loops),
+        "cpu_s": stats(cpus),
+        "vehicle_steps_per_s": stats([vsteps / p for p in procs]),
     }
 
 

@@ -27,6 +27,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _common import proc_status_kb  # noqa: E402  (bench/ is on sys.path)
+
 from sim_bridge.disturbances import load_disturbances  # noqa: E402
 from sim_bridge.scenario import load_scenario, run_scenario  # noqa: E402
 from sim_bridge.vehicle.harness import SimProcess  # noqa: E402
@@ -143,14 +145,7 @@ def _proc_stats(pid: int) -> tuple[float, int, int]:
         fields = fh.read().rsplit(")", 1)[1].split()
     ticks = os.sysconf("SC_CLK_TCK")
     cpu = (int(fields[11]) + int(fields[12])) / ticks
-    rss = hwm = 0
-    with open(f"/proc/{pid}/status") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
-                rss = int(line.split()[1])
-            elif line.startswith("VmHWM:"):
-                hwm = int(line.split()[1])
-    return cpu, rss, hwm
+    return cpu, proc_status_kb(pid, "VmRSS"), proc_status_kb(pid, "VmHWM")
 
 
 async def cpu_rss(seconds: float) -> dict[str, float]:

@@ -33,17 +33,17 @@ import math
 import os
 import platform
 import resource
-import shutil
 import statistics
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
+from _common import stats, usv_sim_cmd  # noqa: E402  (bench/ is on sys.path)
 
 from sim_bridge import kernels
 from sim_bridge.batch_tick import CompiledTick
@@ -148,10 +148,6 @@ def instrumented(level: str | None) -> Iterator[dict[str, float]]:
 
 
 # ------------------------------------------------------------------ helpers
-def _stats(xs: Sequence[float]) -> dict[str, Any]:
-    return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "n": len(xs)}
-
-
 def _inputs() -> tuple[Any, Any, Any, Any]:
     spec = load_scenario(SCENARIO)
     dist = load_disturbances(PRESET)
@@ -267,11 +263,11 @@ def bench_single(duration_s: float, repeats: int) -> dict[str, Any]:
     return {
         "duration_s": duration_s,
         "steps": steps,
-        "closed_loop_us_per_step": _stats(plain),
-        "closed_loop_cpu_us_per_step": _stats(plain_cpu),
-        "reference_ms": _stats(refs),
-        "instrumented_total_us_per_step": _stats(inst_total),
-        "components_us_per_step": {k: _stats(v) for k, v in comp.items()},
+        "closed_loop_us_per_step": stats(plain),
+        "closed_loop_cpu_us_per_step": stats(plain_cpu),
+        "reference_ms": stats(refs),
+        "instrumented_total_us_per_step": stats(inst_total),
+        "components_us_per_step": {k: stats(v) for k, v in comp.items()},
     }
 
 
@@ -350,32 +346,24 @@ def bench_batch(
         "backend": backend,
         "duration_s": duration_s,
         "steps": steps,
-        "us_per_vehicle_step": _stats(us),
-        "vehicle_steps_per_s": _stats([1e6 / u for u in us]),
-        "cpu_us_per_vehicle_step": _stats([r["cpu_s"] * 1e6 / vs for r in raw["runs"]]),
-        "speedup_vs_scalar": _stats([r["scalar_loop_s"] * n / r["loop_s"] for r in raw["runs"]]),
-        "loop_s": _stats([r["loop_s"] for r in raw["runs"]]),
-        "setup_s": _stats([r["call_s"] - r["loop_s"] for r in raw["runs"]]),
-        "components_us_per_vehicle_step": {k: _stats(v) for k, v in comps.items()},
-        "minor_faults_per_step": _stats([r["minor_faults"] / steps for r in raw["runs"]]),
-        "sys_share": _stats([r["sys_s"] / r["cpu_s"] for r in raw["runs"]]),
-        "reference_ms": _stats([r["reference_ms"] for r in raw["runs"]]),
+        "us_per_vehicle_step": stats(us),
+        "vehicle_steps_per_s": stats([1e6 / u for u in us]),
+        "cpu_us_per_vehicle_step": stats([r["cpu_s"] * 1e6 / vs for r in raw["runs"]]),
+        "speedup_vs_scalar": stats([r["scalar_loop_s"] * n / r["loop_s"] for r in raw["runs"]]),
+        "loop_s": stats([r["loop_s"] for r in raw["runs"]]),
+        "setup_s": stats([r["call_s"] - r["loop_s"] for r in raw["runs"]]),
+        "components_us_per_vehicle_step": {k: stats(v) for k, v in comps.items()},
+        "minor_faults_per_step": stats([r["minor_faults"] / steps for r in raw["runs"]]),
+        "sys_share": stats([r["sys_s"] / r["cpu_s"] for r in raw["runs"]]),
+        "reference_ms": stats([r["reference_ms"] for r in raw["runs"]]),
         "maxrss_mb": raw["maxrss_mb"],
     }
 
 
 # ------------------------------------------------------------------ 3. one 200 s run
-def _usv_sim_cmd() -> list[str]:
-    exe = Path(sys.executable).parent / "usv-sim"
-    if exe.exists():
-        return [str(exe)]
-    found = shutil.which("usv-sim")
-    return [found] if found else [sys.executable, "-m", "sim_bridge.cli"]
-
-
 def bench_cli(repeats: int) -> dict[str, Any]:
     """`usv-sim scenario trajectory --json`: reported wall_time_s and process wall."""
-    cmd = [*_usv_sim_cmd(), "scenario", SCENARIO, "--json"]
+    cmd = [*usv_sim_cmd(), "scenario", SCENARIO, "--json"]
     walls, procs, cpus = [], [], []
     refs = []
     for _ in range(repeats):
@@ -389,11 +377,11 @@ def bench_cli(repeats: int) -> dict[str, Any]:
         walls.append(float(json.loads(out.stdout.strip().splitlines()[-1])["wall_time_s"]))
     return {
         "command": " ".join(["usv-sim", *cmd[-3:]]),
-        "wall_time_s": _stats(walls),
-        "process_s": _stats(procs),
-        "process_cpu_s": _stats(cpus),
-        "reference_ms": _stats(refs),
-        "startup_s": _stats([p - w for p, w in zip(procs, walls)]),
+        "wall_time_s": stats(walls),
+        "process_s": stats(procs),
+        "process_cpu_s": stats(cpus),
+        "reference_ms": stats(refs),
+        "startup_s": stats([p - w for p, w in zip(procs, walls)]),
     }
 
 

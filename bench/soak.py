@@ -25,6 +25,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _common import proc_status_kb  # noqa: E402  (bench/ is on sys.path)
+
 from sim_bridge.vehicle.harness import SimProcess  # noqa: E402
 from usv_companion.config.companion import ROVER_MODES  # noqa: E402
 from usv_companion.config.loader import config_dir  # noqa: E402
@@ -37,11 +39,7 @@ ODOMETRY_PERIOD_S = 0.01
 
 
 def rss_kb(pid: int) -> int:
-    with open(f"/proc/{pid}/status") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    return 0
+    return proc_status_kb(pid, "VmRSS")
 
 
 def missed_ticks(ticks_csv: Path) -> tuple[int, int, float]:
