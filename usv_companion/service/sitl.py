@@ -31,6 +31,7 @@ from usv_companion.service.runner import CompanionService
 LOOPBACK = "127.0.0.1"
 SIM_START_TIMEOUT_S = 20.0
 MIRROR_TIMEOUT_S = 20.0
+ENGAGE_TIMEOUT_S = 20.0
 END_MARGIN_S = 60.0  # wall-clock slack past the path's duration before giving up
 DEMO_MISSION = "missions/paper-5.2.waypoints"
 
@@ -116,7 +117,9 @@ async def _run(cfg: CompanionConfig, opt: SitlOptions) -> int:
         await _wait_or_stop(operator.arm(vehicle, True), stop)
         await _wait_or_stop(operator.set_mode(vehicle, ROVER_MODES[cfg.settings.engage_mode]),
                             stop)
-        duration = _duration(core)
+        await _until(lambda: core.trajectory is not None or core.completed_count > 0,
+                     ENGAGE_TIMEOUT_S, stop, "the companion did not engage")
+        duration = core.trajectory.duration if core.trajectory is not None else 0.0
         await _until(lambda: core.completed_count > 0, duration + END_MARGIN_S, stop,
                      "the mission did not complete in time")
         await _wait_or_stop(operator.arm(vehicle, False), stop)
@@ -149,15 +152,6 @@ async def _run(cfg: CompanionConfig, opt: SitlOptions) -> int:
         for k, v in summary.items():
             print(f"  {k:32s} {'n/a' if v is None else v}")
     return rc
-
-
-def _duration(core: CompanionCore) -> float:
-    from usv_companion.trajectory.from_mission import mission_to_trajectory
-
-    m = core.s.mission
-    traj = mission_to_trajectory(list(core.mission), core.origin, None, m.default_speed,
-                                 m.far_threshold_m, skip_home=m.skip_home, max_speed=m.max_speed)
-    return traj.duration
 
 
 class _Stopped(Exception):
