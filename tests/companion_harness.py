@@ -1,7 +1,8 @@
 """In-memory closed loop for the companion core: Plant <-> MAVLink bytes <-> CompanionCore.
 
 No sockets: every message is packed and parsed by pymavlink as on a link, so the
-core sees exactly what it would see over UDP. Used by the core's unit tests.
+core sees exactly what it would see over UDP; its commands are applied by the
+simulator's own `ThrusterInputs`. Used by the core's unit tests.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_bridge.disturbances import load_disturbances
 from sim_bridge.plant import Plant
+from sim_bridge.vehicle.config import load_sim_settings
+from sim_bridge.vehicle.thrusters import ThrusterInputs
 from usv_companion.config.companion import ROVER_MODES, load_companion
 from usv_companion.config.loader import config_dir
 from usv_companion.control.allocation import Allocator
@@ -20,7 +23,6 @@ from usv_companion.core.xp import FLOAT
 from usv_companion.mavlink.codec import Decoder, Encoder
 from usv_companion.mavlink.mission_files import read_wpl
 from usv_companion.mavlink.mission_protocol import MissionClient
-from usv_companion.mavlink.thrust_table import ThrustMap
 from usv_companion.service.core import CompanionCore
 
 DT = 0.01
@@ -36,12 +38,13 @@ class Harness:
         self.core = CompanionCore(cfg, 0.0)
         self.plant = Plant(cfg.vehicle, load_disturbances(preset), seed)
         self.alloc = Allocator(cfg.vehicle, FLOAT)
-        self.map = ThrustMap(cfg.thrusters)
+        ti = load_sim_settings().thrust_input
+        # the simulator's own command handling; commands do not time out here
+        self.inputs = ThrusterInputs(cfg.thrusters, ti.pwm_min, ti.pwm_max, math.inf)
         self.vehicle_enc = Encoder(1, 1)
         self.gcs_enc = Encoder(255, 190)
         self.dec = Decoder()
         self.core_enc = Encoder(1, 191)
-        self.pwm = [cfg.thrusters.neutral_pwm, cfg.thrusters.neutral_pwm]
         self.armed = False
         self.mode = ROVER_MODES["MANUAL"]
         self.now = 0.0
@@ -64,25 +67,18 @@ class Harness:
         return back
 
     def _apply(self, m) -> None:
-        t = self.cfg.thrusters
+        """A command from the core, applied as the simulator applies it."""
         if m.get_type() == "RC_CHANNELS_OVERRIDE":
-            chans = [getattr(m, f"chan{i}_raw") for i in range(1, 19)]
-            for k, ch in enumerate((t.port.rc_channel, t.stbd.rc_channel)):
-                v = chans[ch - 1]
-                if v == 0:
-                    self.pwm[k] = t.neutral_pwm
-                elif v != 65535:
-                    self.pwm[k] = v
+            self.inputs.rc_override(m, self.now)
         elif m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_SERVO:
-            for k, ch in enumerate((t.port.servo, t.stbd.servo)):
-                if int(m.param1) == ch:
-                    self.pwm[k] = int(m.param2)
+            self.inputs.set_servo(m.param1, m.param2, self.now)
         elif m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_ACTUATOR:
             params = [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6]
-            for k, idx in enumerate((t.port.actuator, t.stbd.actuator)):
-                v = params[idx - 1]
-                if math.isfinite(v):
-                    self.pwm[k] = self.map.actuator_to_pwm(v)
+            self.inputs.set_actuators(params, m.param7, self.now)
+
+    @property
+    def pwm(self) -> list[int]:
+        return list(self.inputs.commanded)
 
     def heartbeat(self) -> list:
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -133,7 +129,7 @@ class Harness:
         if k % 5 == 0:
             self._through_wire(self.core.periodic(self.now))
         active = self.armed and self.mode != ROVER_MODES["HOLD"]
-        thrust = [self.map.pwm_to_thrust(p) if active else 0.0 for p in self.pwm]
+        thrust = self.inputs.thrusts(self.inputs.output_pwm(self.now, active))
         tau_u, tau_r = self.alloc.forces(*thrust)
         self.plant.step(DT, tau_u, tau_r)
         self.now = round(self.now + DT, 9)
