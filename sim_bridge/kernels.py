@@ -54,11 +54,19 @@ def backend() -> str:
 
 
 def cache_dir() -> Path:
+    """$USV_SIM_CACHE, else the XDG cache; a per-user temp folder if that is not writable."""
     env = os.environ.get(ENV_CACHE)
     if env:
         return Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "usv-sim" / "kernels"
+    path = Path(base) / "usv-sim" / "kernels"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        if os.access(path, os.W_OK):
+            return path
+    except OSError:
+        pass
+    return Path(tempfile.gettempdir()) / f"usv-sim-kernels-{os.getuid()}"
 
 
 def _compiler() -> str | None:
@@ -99,8 +107,7 @@ def _open(source: str, name: str, cc: str, key: str) -> ctypes.CDLL:
     try:
         return ctypes.CDLL(str(lib))
     except OSError:  # a damaged or foreign library in the cache: build it once more
-        lib.unlink(missing_ok=True)
-        _build(source, lib, cc)
+        _build(source, lib, cc)  # atomic replace: a worker doing the same is not disturbed
         return ctypes.CDLL(str(lib))
 
 

@@ -145,3 +145,23 @@ def test_controller_telemetry_streams_while_engaged():
     assert 0.5 * rate * 4.0 <= per_name <= 1.2 * rate * 5.0  # ~10 Hz over the engaged part
     texts = [m.text for m in h.sent if m.get_type() == "STATUSTEXT"]
     assert any(t.startswith("engaged") for t in texts)
+
+
+def test_a_tick_without_a_new_sample_holds_the_command_and_integrates_nothing():
+    """Realtime timing ticks at a window's end even when no sample came: that tick must not
+    advance the controller's integrators on the old sample a second time."""
+    h = engaged_harness(preset="calm", timing="realtime")
+    h.run(1.0)
+    assert h.core.engaged
+    ctl = h.core.pipeline.controller
+    before = {k: getattr(ctl, k) for k in ctl.STATE}
+    out = h.core.tick(h.now + 0.01)  # the same sample as the last tick
+    assert thrust_commands_in(out) == []
+    assert {k: getattr(ctl, k) for k in ctl.STATE} == before
+    h.now = round(h.now + 0.01, 9)
+    h.step()  # a new sample: control again
+    assert {k: getattr(ctl, k) for k in ctl.STATE} != before
+
+
+def thrust_commands_in(msgs: list) -> list:
+    return [m for m in msgs if m.get_type() in ("RC_CHANNELS_OVERRIDE", "COMMAND_LONG")]

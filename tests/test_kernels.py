@@ -178,6 +178,7 @@ def test_without_a_compiler_auto_falls_back_and_c_fails(monkeypatch, tmp_path, v
     monkeypatch.setenv(kernels.ENV_CACHE, str(tmp_path / "empty"))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     monkeypatch.setattr(kernels, "_loaded", {})
+    monkeypatch.setattr(kernels, "_failed", {})
     monkeypatch.setattr(kernels, "_warned", False)
     dist = load_disturbances("calm")
     monkeypatch.setenv(kernels.ENV_BACKEND, "auto")
@@ -297,3 +298,16 @@ def test_where_on_a_per_vehicle_condition():
     bound.bind_outputs(0, res)
     bound()
     np.testing.assert_array_equal(res[0], [5.0, -1.0, 7.0])
+
+
+def test_untraced_operands_keep_numpy_semantics():
+    T = TraceNamespace()
+    per_vehicle = np.array([4.0, -1.0, 9.0])
+    with np.errstate(invalid="ignore"):
+        np.testing.assert_array_equal(T.sqrt(per_vehicle), np.sqrt(per_vehicle))
+    np.testing.assert_array_equal(T.minimum(per_vehicle, 1.0), [1.0, -1.0, 1.0])
+    assert math.isnan(T.sqrt(-1.0))  # a literal: NaN as numpy, not a math error
+    a = T.graph.input("a")
+    assert T.graph.ops[(a ** np.float64(0.5)).i][0] == "sqrt"  # as numpy computes it
+    assert T.graph.ops[(a ** np.array(2.0)).i][0] == "mul"
+    assert T.graph.ops[(a ** 0.6).i][0] == "pow"

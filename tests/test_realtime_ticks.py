@@ -1,8 +1,8 @@
 """Realtime tick timing of the service: samples trigger ticks, one per control period.
 
-The window logic (`CompanionService._on_sample`, `_window_opens`, `_window_closes`,
-`_tick_now`) is driven deterministically on a simulated clock and event loop (timers
-fire late as epoll's do); one test runs it for real over UDP.
+The window logic (`CompanionService._on_sample`, `_window_ends`, `_tick_now`,
+`_advance`) is driven deterministically on a simulated clock and event loop (timers
+fire 0-1 ms late, as epoll's do); one test runs it for real over UDP.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from usv_companion.service import runner
 from usv_companion.service.runner import CompanionService
 
 PERIOD = 0.01
-TIMER_LATE_S = 0.0007  # asyncio timers fire this late (epoll's millisecond rounding)
+TIMER_LATE_MAX_S = 0.001  # asyncio timers fire up to this late (epoll's ms rounding)
 
 
 class _Handle:
@@ -44,13 +44,15 @@ class FakeLoop:
         self.t = 0.0
         self._q: list[tuple[float, int, _Handle, object]] = []
         self._seq = itertools.count()
+        self._late = np.random.default_rng(7)
 
     def time(self) -> float:
         return self.t
 
     def call_at(self, when: float, cb) -> _Handle:
         h = _Handle()
-        heapq.heappush(self._q, (when + TIMER_LATE_S, next(self._seq), h, cb))
+        late = self._late.uniform(0.0, TIMER_LATE_MAX_S)
+        heapq.heappush(self._q, (when + late, next(self._seq), h, cb))
         return h
 
     def next_time(self) -> float:
@@ -64,11 +66,15 @@ class FakeLoop:
 
 
 class Ticks(list):
-    """(time, latency or None when the tick had no fresh sample) per tick."""
+    """(time, latency or None when the tick had no fresh sample, offset from the window's
+    grid point) per tick."""
 
     def after(self, t0: float) -> tuple[list[float], list[float | None]]:
         rows = [r for r in self if r[0] >= t0]
         return [r[0] for r in rows], [r[1] for r in rows]
+
+    def offsets(self, t0: float) -> list[float]:
+        return [r[2] for r in self if r[0] >= t0 and r[1] is not None]
 
 
 @pytest.fixture
@@ -79,9 +85,12 @@ def sim(monkeypatch):
     cfg = replace(cfg, settings=replace(cfg.settings, timing="realtime"))
     svc = CompanionService(cfg, clock=loop.time)
     ticks = Ticks()
+    failing: set[int] = set()  # tick numbers whose output raises
 
     def record(now: float) -> None:  # timing only: the core is tested elsewhere
-        ticks.append((now, now - svc._arrival if svc._fresh else None))
+        ticks.append((now, now - svc._arrival if svc._fresh else None, now - svc.deadline))
+        if len(ticks) in failing:
+            raise OSError("simulated failure after the tick (e.g. a log write)")
 
     svc._safe_tick = record
 
@@ -106,6 +115,8 @@ def sim(monkeypatch):
                 loop.fire()
         return ticks
 
+    run.svc = svc
+    run.failing = failing
     return run
 
 
@@ -117,10 +128,14 @@ def _stream(phase, rate_hz=100.0, seconds=2.0, jitter_s=0.0002, seed=0):
 
 @pytest.mark.parametrize("phase", [k * PERIOD / 10 for k in range(10)])
 def test_any_start_phase_locks_with_each_sample_used_on_arrival(sim, phase):
-    ticks, lat = sim(_stream(phase + 0.3), until=2.3).after(1.3)
+    arrivals = _stream(phase + 0.3)
+    rec = sim(arrivals, until=2.3)
+    assert any(t == arrivals[0] for t, _, _ in rec)  # the very first sample ticks at once
+    ticks, lat = rec.after(1.3)
     assert len(ticks) == pytest.approx(100, abs=2)
     assert None not in lat  # every tick had a fresh sample
     assert max(lat) < 1e-9  # ... and ran the moment it arrived
+    assert abs(np.mean(rec.offsets(1.3))) < 0.1 * PERIOD  # locked mid-window
 
 
 @pytest.mark.parametrize("delay", [0.3 * PERIOD, 0.5 * PERIOD, 0.9 * PERIOD, 1.4 * PERIOD])
@@ -128,16 +143,31 @@ def test_one_late_sample_does_not_move_the_lock(sim, delay):
     arrivals = _stream(0.0)
     arrivals[100] += delay
     rec = sim(arrivals, until=2.0)
+    if delay < 1.0 * PERIOD:  # it is still the first arrival of a window: used at once
+        assert any(t == arrivals[100] for t, _, _ in rec)
+    around = [t for t, _, _ in rec if 0.95 <= t < 1.05]
+    assert len(around) == pytest.approx(10, abs=1)  # no extra or missing ticks around it
     ticks, lat = rec.after(1.1)
     assert None not in lat and max(lat) < 1e-9
     assert len(rec) == pytest.approx(200, abs=3)
 
 
+@pytest.mark.parametrize("jitter_s", [0.0002, 0.0005])
 @pytest.mark.parametrize("rate_hz", [98.5, 101.5])
-def test_a_slightly_different_stream_rate_is_followed(sim, rate_hz):
-    ticks, lat = sim(_stream(0.002, rate_hz=rate_hz, seconds=3.0), until=2.9).after(1.4)
+def test_a_slightly_different_stream_rate_is_followed(sim, rate_hz, jitter_s):
+    stream = _stream(0.002, rate_hz=rate_hz, seconds=3.0, jitter_s=jitter_s)
+    rec = sim(stream, until=2.9)
+    ticks, lat = rec.after(1.4)
     assert len(ticks) / 1.5 == pytest.approx(rate_hz, rel=0.01)
     assert None not in lat and max(lat) < 1e-9
+    assert abs(np.mean(rec.offsets(1.4))) < 0.1 * PERIOD  # the PI loop holds it mid-window
+
+
+def test_a_stream_outside_the_lock_range_still_gets_one_tick_per_window(sim):
+    rec = sim(_stream(0.002, rate_hz=110.0, seconds=2.0), until=1.95)
+    ticks, _ = rec.after(0.05)
+    assert len(ticks) / 1.9 <= 100.0 * 1.03  # one tick per window (the grid moves <= 2 %)
+    assert len(ticks) / 1.9 >= 95.0
 
 
 def test_a_flood_does_not_speed_the_loop_up(sim):
@@ -151,12 +181,29 @@ def test_without_samples_the_grid_keeps_ticking(sim):
     ticks, lat = sim([], until=1.0).after(0.0)
     assert len(ticks) == pytest.approx(100, abs=2)
     assert set(lat) == {None}
-    assert np.diff(ticks) == pytest.approx(PERIOD, abs=1e-9)
+    assert np.diff(ticks) == pytest.approx(PERIOD, abs=TIMER_LATE_MAX_S)  # at window ends
+
+
+def test_a_failing_tick_output_does_not_stop_the_loop(sim):
+    sim.failing.update({50, 51, 52, 150})  # sample-triggered and window-end ticks
+    arrivals = [t for t in _stream(0.0) if not 1.0 <= t < 1.2]  # ticks 100-119: no samples
+    ticks, lat = sim(arrivals, until=2.0).after(0.0)
+    assert len(ticks) == pytest.approx(200, abs=2)
+    # the longest gap: a tick mid-window, then one at the end of the next (no sample)
+    assert np.diff(ticks).max() < 1.5 * PERIOD + TIMER_LATE_MAX_S + 0.001
+
+
+def test_no_tick_after_stopping(sim):
+    rec = sim([], until=0.5)
+    n = len(rec)
+    sim.svc.stopping = True
+    sim([], until=1.0)
+    assert len(rec) <= n + 1
 
 
 def test_a_stalled_loop_does_not_burst_afterwards(sim):
     rec = sim(_stream(0.0), until=2.0, stall=(1.0, 1.5))
-    assert len([t for t, _ in rec if 1.5 <= t < 1.5 + PERIOD]) <= 1
+    assert len([t for t, _, _ in rec if 1.5 <= t < 1.5 + PERIOD]) <= 1
     ticks, lat = rec.after(1.7)
     assert len(ticks) == pytest.approx(30, abs=2)
     assert None not in lat and max(lat) < 1e-9
@@ -217,3 +264,19 @@ def test_over_udp_the_loop_runs_at_the_control_rate(per_period):
     if per_period == 1:  # samples are used as they arrive, not at a later grid point
         assert len(svc.latencies) >= 0.9 * len(svc.tick_times)
         assert statistics.median(svc.latencies) < 0.002
+
+
+def test_a_failing_log_stops_that_log_not_the_loop(sim, caplog):
+    svc = sim.svc
+
+    class FullDisk:
+        def frame(self, data):
+            raise OSError(28, "No space left on device")
+
+        tick = frame
+
+    svc.tlog = FullDisk()
+    svc.send([_heartbeat()])  # every sent frame is logged: the write fails
+    assert svc.tlog is None and "tlog log stopped" in caplog.text
+    svc.send([_heartbeat()])  # and the link still works without it
+    assert svc.sent_messages == 2

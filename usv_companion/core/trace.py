@@ -170,10 +170,11 @@ class Node:
     def __pow__(self, o: Any) -> Node:
         # numpy computes x ** 0.5 as sqrt(x) and x ** 2 as x * x (they differ from pow at
         # -0.0 and -inf); do the same
-        if isinstance(o, float | int) and not isinstance(o, bool):
-            if o == 0.5:
+        if np.ndim(o) == 0 and isinstance(o, int | float | np.number | np.ndarray):
+            e = float(o)
+            if e == 0.5:
                 return _op("sqrt", self)
-            if o == 2:
+            if e == 2.0:
                 return _op("mul", self, self)
         return _op("pow", self, o)
 
@@ -242,15 +243,17 @@ def _binary(op: str) -> Any:
 
 
 def _np_scalar(f: Any) -> Any:
-    def g(*xs: float) -> float:
+    def g(*xs: Any) -> Any:
         with np.errstate(all="ignore"):
-            return float(f(*xs))
+            out = f(*xs)
+        return out if np.ndim(out) > 0 else float(out)  # per-vehicle arrays stay arrays
 
     return staticmethod(g)
 
 
 class _FloatFallback:
-    """Operations on literals only during a trace: numpy's scalar results (NaN, not errors)."""
+    """Operations without a traced operand: numpy's results (NaN, not errors); literals
+    stay floats, per-vehicle parameter arrays stay arrays (they become kernel inputs)."""
 
     abs = _np_scalar(np.abs)
     sqrt = _np_scalar(np.sqrt)

@@ -486,6 +486,8 @@ class CompanionCore:
         sample = self.sample
         st = sample.state
         traj = self.trajectory
+        if self.last_tick_t is not None and sample.t <= self.last_tick_t:
+            return []  # no new sample since the last tick: hold the command, integrate nothing
         if self.s.timing == "odometry" and self.last_tick_t is not None:
             dt = min(max(sample.t - self.last_tick_t, 0.0), self.s.max_tick_dt_s)
         else:

@@ -3,15 +3,16 @@
 Realtime timing: the time axis is tiled into windows of one control period P around
 grid points D_k, [D_k - P/2, D_k + P/2), and each window gets exactly one tick: at the
 first odometry sample that arrives in it (odometry-to-command latency = compute time),
-or at its end with the last sample if none came (the core's staleness failsafe then
-commands neutral). Further samples in the same window only refresh the data, so a
-flood cannot make the loop run faster than the control rate. Since every arrival
-falls in exactly one window, a steady stream is used the moment each sample arrives
-whatever its phase; a slow phase-locked loop (once per window, on the mean arrival
-offset) keeps the samples mid-window, away from the edges where jitter could put two
-in one window. The loop never blocks or spins waiting for a deadline. Odometry
-timing: one tick per accepted sample, timed by the samples' own timestamps (lockstep
-SITL, speed-up).
+or at its end if none came (the core then holds the last command; its staleness
+failsafe commands neutral once the sample is too old). Further samples in the same
+window only refresh the data, so a flood cannot make the loop run faster than the
+control rate. Since every arrival falls in exactly one window, a steady stream is used
+the moment each sample arrives, whatever its phase; a slow phase-locked PI loop (once
+per window, on the mean arrival offset) keeps the samples mid-window, away from the
+edges where jitter could put two in one window, also for a stream up to 2 % off the
+control rate. The loop never blocks or spins waiting for a deadline. Odometry timing:
+one tick per accepted sample, timed by the samples' own timestamps (lockstep SITL,
+speed-up).
 """
 
 from __future__ import annotations
@@ -34,8 +35,13 @@ from usv_companion.service.sdnotify import Notifier
 log = logging.getLogger("usv_companion")
 
 HOUSEKEEPING_HZ = 20.0
-PLL_GAIN = 0.05  # fraction of the phase error corrected per window
-PLL_MAX_SLEW_S = 0.0002  # at most this much phase correction per window
+# Phase-locked loop on the window grid, once per window: proportional on the mean arrival
+# offset, plus an integral (frequency) term so a stream slightly off the control rate is
+# still held mid-window; Ki ~ Kp^2 / 4 (critically damped). The correction per window is
+# at most PLL_MAX_SLEW_FRACTION of the period: that is also the lock range (2 %).
+PLL_KP = 0.05
+PLL_KI = 0.0006
+PLL_MAX_SLEW_FRACTION = 0.02
 HALF_WINDOW_FRACTION = 0.5  # a window spans D +/- this fraction of the period: they tile
 SHUTDOWN_FLUSH_S = 0.05
 
@@ -72,6 +78,8 @@ class CompanionService:
         self._ticked = False  # the current window had its tick
         self._offset_sum = 0.0  # arrivals in the current window, relative to its D
         self._offset_n = 0
+        self._pll_rate = 0.0  # the integral term: period correction per window, s
+        self.max_slew_s = PLL_MAX_SLEW_FRACTION * self.period
         self.sent_messages = 0
         self.notifier = Notifier()
         self._next_watchdog = 0.0
@@ -115,7 +123,7 @@ class CompanionService:
             self.link.send(data)
             self.sent_messages += 1
             if self.tlog is not None:
-                self.tlog.frame(data)
+                self._write_log("tlog", self.tlog.frame, data)
 
     # ------------------------------------------------------------------ input
     def _on_datagram(self, data: bytes, addr: Address) -> None:
@@ -127,7 +135,7 @@ class CompanionService:
         now = self.clock()
         for msg in dec.decode(data):
             if self.tlog is not None:
-                self.tlog.frame(bytes(msg.get_msgbuf()))
+                self._write_log("tlog", self.tlog.frame, bytes(msg.get_msgbuf()))
             try:
                 self.send(self.core.handle(msg, now))
             except Exception:  # noqa: BLE001 - hostile input must not kill the service
@@ -167,9 +175,17 @@ class CompanionService:
         row = self.core.take_record()
         if row is not None:
             if self.tlog is not None:
-                self.tlog.tick(row)
+                self._write_log("tlog", self.tlog.tick, row)
             if self.csv is not None:
-                self.csv.tick(row)
+                self._write_log("csv", self.csv.tick, row)
+
+    def _write_log(self, which: str, write: Callable[..., None], *args: object) -> None:
+        """A log write; on failure (disk full, card gone) that log stops, the boat does not."""
+        try:
+            write(*args)
+        except (OSError, ValueError) as exc:
+            log.error("%s log stopped: %s", which, exc)
+            setattr(self, which, None)
 
     def _due_fault(self, now: float) -> str | None:
         for f in self.faults:
@@ -192,28 +208,34 @@ class CompanionService:
         self._cancel_timer()
         if self.stopping:
             return
-        if not self._ticked:
-            self._tick_now()
-        self._advance(self.clock())
+        try:
+            if not self._ticked:
+                self._tick_now()
+        finally:  # the timer chain must survive anything
+            self._advance(self.clock())
 
     def _tick_now(self) -> None:
+        self._ticked = True  # first: whatever happens below, one tick per window
         now = self.clock()
         if self.record_ticks:
             self.tick_times.append(now)
-        self._safe_tick(now)
-        if self._fresh:
-            if self.record_ticks:
-                self.latencies.append(self.clock() - self._arrival)
-            self._fresh = False
-        self._ticked = True
+        try:
+            self._safe_tick(now)
+        except Exception:  # noqa: BLE001 - output or bookkeeping failed; keep the loop alive
+            log.exception("control tick output failed")
+        if self._fresh and self.record_ticks:
+            self.latencies.append(self.clock() - self._arrival)
+        self._fresh = False
 
     def _advance(self, now: float) -> None:
         """Move to the window that contains `now` (the next one, or later after a stall),
-        pulling the grid by the mean arrival offset of the window that ends."""
+        pulling the grid by the arrival offsets of the window that ends (PI loop)."""
         d = self.deadline + self.period
         if self._offset_n:
             err = self._offset_sum / self._offset_n
-            d += max(-PLL_MAX_SLEW_S, min(PLL_MAX_SLEW_S, PLL_GAIN * err))
+            lim = self.max_slew_s
+            self._pll_rate = max(-lim, min(lim, self._pll_rate + PLL_KI * err))
+            d += max(-lim, min(lim, PLL_KP * err + self._pll_rate))
         if d + self.half_window_s <= now:  # fell behind: skip windows, keep the phase
             d += self.period * (math.floor((now - (d + self.half_window_s)) / self.period) + 1)
         self.deadline = d
