@@ -288,10 +288,16 @@ def test_simulator_survives_20000_garbage_frames():
         s.close()
         gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim.port}", source_system=255,
                                          source_component=190, dialect="ardupilotmega")
-        gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
-        gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
-                                  0, 0, 0, 0, 0, 0)
-        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+        # Right after the burst the simulator's socket buffer may still be full, and a UDP
+        # datagram sent then is dropped by the kernel; so retransmit, as ground stations do.
+        ack = None
+        for attempt in range(5):
+            gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
+            gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                      attempt, 1, 0, 0, 0, 0, 0, 0)
+            ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
+            if ack is not None:
+                break
         assert ack is not None and ack.result == 0
         assert sim.alive
     finally:
