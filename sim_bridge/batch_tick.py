@@ -116,15 +116,10 @@ class CompiledTick:
         except TraceError as exc:
             kernels.unavailable(f"cannot trace the control tick: {exc}")
             return None
-        fn = kernels.load(source, self.NAME)
-        if fn is None:
+        bound = kernels.bind_graph(g, source, self.NAME, self.n, 2 + len(self.slots))
+        if bound is None:
             return None
-        n_in = len(g.inputs)
-        bound = kernels.BoundKernel(fn, self.n, n_in + len(g.params), 2 + len(self.slots),
-                                    len(g.scalars))
         bound.bind_inputs(len(BoatState._fields), self.state)
-        if g.params:  # the bound kernel keeps the block alive
-            bound.bind_inputs(n_in, np.ascontiguousarray(np.stack(g.params)))
         bound.bind_outputs(0, self.thrust)
         bound.bind_outputs(2, self.state)  # in place: each vehicle reads before it writes
         return bound

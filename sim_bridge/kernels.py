@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from usv_companion.cli_util import UsageError
+from usv_companion.core.trace import Graph
 
 ENV_BACKEND = "USV_SIM_KERNEL"
 ENV_CACHE = "USV_SIM_CACHE"
@@ -189,3 +190,17 @@ class BoundKernel:
 
     def __call__(self) -> None:
         self.fn(self.n, self._in_p, self._out_p, self._sc)
+
+
+def bind_graph(graph: Graph, source: str, name: str, n: int, n_outputs: int
+               ) -> BoundKernel | None:
+    """Load `source` (emitted from `graph`) for n vehicles, its per-vehicle parameters
+    bound after the graph's inputs; None where the numpy path must run."""
+    fn = load(source, name)
+    if fn is None:
+        return None
+    n_in = len(graph.inputs)
+    bound = BoundKernel(fn, n, n_in + len(graph.params), n_outputs, len(graph.scalars))
+    if graph.params:  # the bound kernel keeps the block alive
+        bound.bind_inputs(n_in, np.ascontiguousarray(np.stack(graph.params)))
+    return bound

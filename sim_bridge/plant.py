@@ -272,15 +272,11 @@ class Plant:
         except TraceError as exc:
             kernels.unavailable(f"cannot trace the plant: {exc}")
             return None
-        fn = kernels.load(source, self.KERNEL_NAME)
-        if fn is None:
+        bound = kernels.bind_graph(g, source, self.KERNEL_NAME, size, N_STATE)
+        if bound is None:
             return None
-        n_in = len(g.inputs)
-        bound = kernels.BoundKernel(fn, size, n_in + len(g.params), N_STATE, len(g.scalars))
-        self._held = np.zeros((n_in - N_STATE, size))  # tau_u, tau_r, noise (ZOH inputs)
+        self._held = np.zeros((len(g.inputs) - N_STATE, size))  # tau_u, tau_r, noise (ZOH)
         bound.bind_inputs(N_STATE, self._held)
-        if g.params:  # the bound kernel keeps the block alive
-            bound.bind_inputs(n_in, np.ascontiguousarray(np.stack(g.params)))
         self._held_noise: Any = None
         return bound
 
