@@ -11,7 +11,8 @@ companion:
   timing: realtime               # realtime: 100 Hz monotonic tick; odometry: one tick per sample
   control_rate_hz: 100.0         # control tick rate in realtime timing
   odometry_timeout_s: 0.2        # older state -> neutral thrust + STATUSTEXT
-  heartbeat_timeout_s: 3.0       # no autopilot HEARTBEAT for this long -> neutral thrust
+  heartbeat_timeout_s: 5.0       # no autopilot HEARTBEAT (1 Hz) for this long -> neutral thrust;
+                                 # 5 s rides out 3 lost in a row (ArduPilot's FS_GCS_TIMEOUT default)
   max_tick_dt_s: 0.05            # longest dt a single controller tick will integrate
   stream_rate_hz: 100.0          # rate asked for ODOMETRY (or LOCAL_POSITION_NED/ATTITUDE)
   stream_request_period_s: 2.0   # repeat SET_MESSAGE_INTERVAL until the state streams

@@ -50,6 +50,7 @@ class Harness:
         self.now = 0.0
         self.sent: list = []
         self.odometry_on = True
+        self.heartbeat_on = True
 
     def deliver(self, enc: Encoder, msg) -> list:
         out = []
@@ -120,7 +121,7 @@ class Harness:
     def step(self) -> None:
         """One plant period: odometry to the core, its commands to the plant."""
         k = round(self.now / DT)
-        if k % 100 == 0:
+        if k % 100 == 0 and self.heartbeat_on:
             self.heartbeat()
         if self.odometry_on:
             self.deliver(self.vehicle_enc, self.odometry())

@@ -73,6 +73,36 @@ def test_stale_odometry_gives_neutral_then_resumes():
     assert h.pwm != [neutral, neutral]
 
 
+def test_three_lost_heartbeats_ride_through_a_silent_autopilot_gives_neutral():
+    h = engaged_harness(preset="calm")
+    h.run(10.0)
+    neutral = h.cfg.thrusters.neutral_pwm
+    timeout = h.cfg.settings.heartbeat_timeout_s
+    assert h.core.engaged
+    # three 1 Hz heartbeats lost in a row (odometry still flowing): no failsafe
+    h.run(0.5)
+    h.heartbeat_on = False
+    h.run(3.0)
+    h.heartbeat_on = True
+    h.run(2.0)
+    assert h.core.engaged and not any("heartbeat" in e for e in h.core.events)
+    # the autopilot falls silent for good: neutral thrust once the timeout has passed
+    h.run(0.5)
+    h.heartbeat_on = False
+    last_hb = h.core.last_heartbeat
+    while h.pwm != [neutral, neutral]:
+        h.step()
+        assert h.now - last_hb <= timeout + 0.05, "no neutral thrust after the heartbeat timeout"
+    assert h.now - last_hb > timeout - 0.05
+    assert "failsafe: heartbeat lost, neutral thrust" in h.core.events
+    h.run(2.0)
+    assert h.pwm == [neutral, neutral]
+    h.heartbeat_on = True
+    h.run(2.0)
+    assert h.core.engaged and "resumed" in h.core.events[-1]
+    assert h.pwm != [neutral, neutral]
+
+
 def test_disarm_releases_and_stops_commands():
     h = engaged_harness(preset="calm")
     h.run(10.0)

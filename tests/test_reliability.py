@@ -55,9 +55,11 @@ def test_lossy_link_still_tracks_and_failsafe_does_not_flap():
     lossy, events = _tracking_run(
         Impairment(loss=0.10, delay_s=0.020, jitter_s=0.010, duplicate=0.01, reorder=0.01))
     assert lossy <= 2.0 * clean, (lossy, clean)
-    # No flapping: losing 10 % of 100 Hz odometry never leaves a 0.2 s gap by itself. One
-    # episode is tolerated because a loaded 2-core CI machine can stall this test process
-    # (which also runs the proxy) for that long; repeated toggling fails the test.
+    # No flapping: losing 10 % of 100 Hz odometry never leaves a 0.2 s gap by itself, and the
+    # 5 s heartbeat timeout needs four or five 1 Hz heartbeats lost in a row (p ~ 1e-4 each
+    # second; a 3 s timeout tripped on two in a row and flapped here in CI). One episode is
+    # tolerated because a loaded 2-core CI machine can stall this test process (which also
+    # runs the proxy) for 0.2 s; repeated toggling fails the test.
     episodes = [e for e in events if e.startswith("failsafe:")]
     assert len(episodes) <= 1, events
 
