@@ -12,6 +12,7 @@ import random
 from dataclasses import dataclass
 
 Address = tuple[str, int]
+GAP_RECORD_S = 0.05  # upstream arrival gaps at least this long are recorded (stall evidence)
 
 
 @dataclass(frozen=True)
@@ -55,12 +56,17 @@ class ImpairmentProxy:
         impairment.validate()
         self.listen, self.upstream = listen, upstream
         self.imp = impairment
-        self.rng = random.Random(seed)
+        # one stream per direction, keyed by "from upstream": a realisation per direction
+        self.rng = {up: random.Random(f"{seed}:{'down' if up else 'up'}") for up in (True, False)}
         self.client: Address | None = None
         self._front: _Side | None = None
         self._back: _Side | None = None
         self.blackout_until = {True: 0.0, False: 0.0}  # keyed by "from upstream"
         self.stats = {"forwarded": 0, "dropped": 0, "duplicated": 0}
+        # (arrival time, gap before it) of datagrams from upstream that came after a silence:
+        # the upstream process or this one was not running, before any impairment was applied
+        self.upstream_gaps: list[tuple[float, float]] = []
+        self._last_upstream: float | None = None
         self.closed = False
 
     async def start(self) -> None:
@@ -91,16 +97,22 @@ class ImpairmentProxy:
         loop = asyncio.get_running_loop()
         if not from_upstream:
             self.client = addr
+        else:
+            now = loop.time()
+            if self._last_upstream is not None and now - self._last_upstream >= GAP_RECORD_S:
+                self.upstream_gaps.append((now, now - self._last_upstream))
+            self._last_upstream = now
         blocked = loop.time() < self.blackout_until[from_upstream]
-        if blocked or self.rng.random() < self.imp.loss:
+        rng = self.rng[from_upstream]
+        if blocked or rng.random() < self.imp.loss:
             self.stats["dropped"] += 1
             return
-        copies = 2 if self.rng.random() < self.imp.duplicate else 1
+        copies = 2 if rng.random() < self.imp.duplicate else 1
         if copies == 2:
             self.stats["duplicated"] += 1
         for _ in range(copies):
-            d = self.imp.delay_s + self.rng.uniform(-self.imp.jitter_s, self.imp.jitter_s)
-            if self.rng.random() < self.imp.reorder:
+            d = self.imp.delay_s + rng.uniform(-self.imp.jitter_s, self.imp.jitter_s)
+            if rng.random() < self.imp.reorder:
                 d += self.imp.delay_s
             loop.call_later(max(d, 0.0), self._send, data, from_upstream)
 

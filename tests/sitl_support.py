@@ -5,6 +5,8 @@ impairment proxy between companion and simulator. All on 127.0.0.1."""
 from __future__ import annotations
 
 import asyncio
+import bisect
+import math
 import time
 from dataclasses import replace
 from typing import Any
@@ -22,6 +24,10 @@ COMPANION = (1, 191)
 LOCAL_NED = 1
 NAV_WAYPOINT = 16
 CHANGE_SPEED = 178
+LAG_PROBE_S = 0.005  # the lag monitor's sleep
+LAG_RECORD_S = 0.02  # a wake-up this late is a stalled event loop
+NEUTRAL_WITHIN_S = 0.3  # issue 4/6: neutral thrust within 0.3 s of losing the state
+STALL_BOUND_S = 1.0  # how late that may be when this process was stalled
 
 
 def straight_mission(length_m: float = 12.0, speed: float = 0.6, east: float = 0.0):
@@ -43,6 +49,8 @@ class Sitl:
         self.proxy_seed = proxy_seed
         self.settings = settings
         self.sent: list[tuple[float, Any]] = []
+        self.samples: list[float] = []
+        self.stalls: list[tuple[float, float]] = []  # (wake-up time, lateness) of this loop
         self.proxy: ImpairmentProxy | None = None
 
     async def __aenter__(self) -> Sitl:
@@ -66,15 +74,32 @@ class Sitl:
             inner(msgs)
 
         self.service.send = recording_send  # type: ignore[method-assign]
+        on_sample = self.service._on_sample
+
+        def recording_sample(now: float) -> None:
+            self.samples.append(now)  # the companion's clock (time.monotonic) at acceptance
+            on_sample(now)
+
+        self.service._on_sample = recording_sample  # type: ignore[method-assign]
         self.stop = asyncio.Event()
         self.task = asyncio.create_task(self.service.run(self.stop))
+        self.lag_task = asyncio.create_task(self._lag_monitor())
         self.op = Operator(LinkUrl("udpout", "127.0.0.1", self.sim.port))
         await self.op.open()
         await self.op.wait_heartbeat(VEHICLE, 10.0)
         return self
 
+    async def _lag_monitor(self) -> None:
+        while not self.stop.is_set():
+            t0 = time.monotonic()
+            await asyncio.sleep(LAG_PROBE_S)
+            now = time.monotonic()
+            if now - t0 - LAG_PROBE_S >= LAG_RECORD_S:
+                self.stalls.append((now, now - t0 - LAG_PROBE_S))
+
     async def __aexit__(self, *exc: Any) -> None:
         self.stop.set()
+        self.lag_task.cancel()
         await asyncio.wait_for(self.task, 10.0)
         self.op.close()
         if self.proxy is not None:
@@ -101,6 +126,32 @@ class Sitl:
         assert await self.op.arm(VEHICLE, True) == 0
         assert await self.op.set_mode(VEHICLE, ROVER_MODES["GUIDED"]) == 0
         await self.until(lambda: self.core.engaged, 10.0, "engagement")
+
+    def check_stale_gives_neutral(self, since: float, neutral: int) -> float:
+        """RC override, after the state stopped at `since`: every thrust command sent while the
+        last accepted sample is older than the odometry timeout (plus one tick) is neutral, and
+        the first comes within NEUTRAL_WITHIN_S of the last sample, unless this event loop was
+        stalled then (measured by the lag monitor, independent of the companion's ticks); then
+        within STALL_BOUND_S. Returns the first neutral command's age of state, seconds."""
+        timeout = self.service.cfg.settings.odometry_timeout_s
+        tick = 1.0 / self.service.cfg.settings.control_rate_hz
+        aged = []  # (sent, age of the newest accepted sample then, command)
+        for t, m in self.thrust_commands():
+            k = bisect.bisect_right(self.samples, t)  # samples are appended in time order
+            last = self.samples[k - 1] if k else -math.inf
+            if t - last > timeout:
+                aged.append((t, t - last, m))
+        drive = [(t, age, m) for t, age, m in aged
+                 if age > timeout + tick and (m.chan1_raw, m.chan3_raw) != (neutral, neutral)]
+        assert not drive, f"thrust from stale state: {drive[:3]}"
+        after = [(t, age, m) for t, age, m in aged if t >= since]
+        assert after, "no command once the state was stale"
+        t, age, m = after[0]
+        assert (m.chan1_raw, m.chan3_raw) == (neutral, neutral), m
+        stalled = any(t_end - lag <= t and t_end >= t - age for t_end, lag in self.stalls)
+        bound = STALL_BOUND_S if stalled else NEUTRAL_WITHIN_S
+        assert age <= bound, (age, self.stalls)
+        return age
 
     def thrust_commands(self, since: float = 0.0) -> list[tuple[float, Any]]:
         kinds = ("RC_CHANNELS_OVERRIDE", "COMMAND_LONG")

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -98,10 +99,21 @@ def test_ground_station_lists_and_sets_parameters_through_the_simulator(tmp_path
         assert _param(gcs, "GDN_K_U").param_value == pytest.approx(0.2)
         comp.terminate()
         comp.wait(10)
+        while gcs.recv_match(blocking=False) is not None:  # the old companion's last words
+            pass
         start_companion()
-        gcs.recv_match(type="HEARTBEAT", condition="HEARTBEAT.get_srcComponent()==191",
-                       blocking=True, timeout=10)
-        assert _param(gcs, "GDN_K_U").param_value == pytest.approx(0.2)
+        hb = gcs.recv_match(type="HEARTBEAT", condition="HEARTBEAT.get_srcComponent()==191",
+                            blocking=True, timeout=10)
+        assert hb is not None, "no heartbeat from the restarted companion"
+        # ask as a ground station does, again until answered: the simulator routes to the new
+        # companion's address once it has heard from it
+        deadline, got = time.monotonic() + 10.0, None
+        while got is None and time.monotonic() < deadline:
+            gcs.mav.param_request_read_send(1, 191, b"GDN_K_U", -1)
+            m = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
+            got = m if m is not None and m.param_id == "GDN_K_U" else None
+        assert got is not None, "the restarted companion never answered"
+        assert got.param_value == pytest.approx(0.2)
     finally:
         for c in procs:
             if c.poll() is None:

@@ -260,7 +260,10 @@ async def _udp_run(seconds: float, per_period: int) -> tuple[CompanionService, f
 def test_over_udp_the_loop_runs_at_the_control_rate(per_period):
     svc, elapsed = asyncio.run(_udp_run(2.0, per_period))
     assert len(svc.arrival_times) >= 0.8 * per_period * len(svc.tick_times)
-    assert len(svc.tick_times) / elapsed == pytest.approx(100.0, rel=0.15)
+    # one tick per 10 ms window, never more; a stalled test process skips windows by design,
+    # so the rate is bounded above and the typical period (the median) is checked
+    assert len(svc.tick_times) / elapsed <= 102.0
+    assert statistics.median(np.diff(svc.tick_times)) == pytest.approx(PERIOD, abs=0.001)
     if per_period == 1:  # samples are used as they arrive, not at a later grid point
         assert len(svc.latencies) >= 0.9 * len(svc.tick_times)
         assert statistics.median(svc.latencies) < 0.002

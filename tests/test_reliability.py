@@ -16,7 +16,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from sim_bridge.netem import Impairment  # noqa: E402
-from sim_bridge.vehicle.harness import SimProcess  # noqa: E402
+from sim_bridge.vehicle.harness import SimProcess, sim_config  # noqa: E402
 from usv_companion.config.companion import ROVER_MODES  # noqa: E402
 from usv_companion.mavlink.link import LinkUrl  # noqa: E402
 from usv_companion.mavlink.mission_files import mission_from_waypoints  # noqa: E402
@@ -39,29 +39,47 @@ def _paper_path_mission(duration: float):
     return mission_from_waypoints(wp, speeds)
 
 
-def _tracking_run(impairment: Impairment) -> tuple[float, list[str]]:
+STALL_S = 0.1  # an upstream arrival gap this long is a stalled process, not packet loss
+
+
+def _tracking_run(impairment: Impairment) -> tuple[float, list[tuple[float, str]], list]:
+    """rms error after 30 s, the failsafe STATUSTEXTs (time, text), the proxy's arrival gaps."""
     async def go():
         async with Sitl(["--realtime", "--disturbances", "paper-5.2", "--seed", "4",
                          "--start-paused"], impairment=impairment, proxy_seed=9,
                         timing="realtime") as s:
             await s.engage(_paper_path_mission(LOSSY_PATH_S))
             await s.until(lambda: s.core.completed_count > 0, LOSSY_PATH_S + 30, "complete")
-            return s.core.metrics.result(0)["rms_position_error_after_30s"], s.core.events
+            failsafes = [(t, m.text) for t, m in s.sent
+                         if m.get_type() == "STATUSTEXT" and m.text.startswith("failsafe:")]
+            assert s.proxy is not None
+            return (s.core.metrics.result(0)["rms_position_error_after_30s"], failsafes,
+                    s.proxy.upstream_gaps)
     return asyncio.run(go())
 
 
+def _stalled_before(t: float, gaps: list[tuple[float, float]]) -> bool:
+    """Did the simulator's stream stop reaching the proxy (a process not running) for at
+    least STALL_S in the 0.3 s before `t`? Loss is applied after arrival, so it never
+    shows as a gap here."""
+    return any(gap >= STALL_S and t_arr - gap <= t and t_arr >= t - 0.3
+               for t_arr, gap in gaps)
+
+
 def test_lossy_link_still_tracks_and_failsafe_does_not_flap():
-    clean, _ = _tracking_run(Impairment())
-    lossy, events = _tracking_run(
+    clean, _, _ = _tracking_run(Impairment())
+    lossy, failsafes, gaps = _tracking_run(
         Impairment(loss=0.10, delay_s=0.020, jitter_s=0.010, duplicate=0.01, reorder=0.01))
     assert lossy <= 2.0 * clean, (lossy, clean)
-    # No flapping: losing 10 % of 100 Hz odometry never leaves a 0.2 s gap by itself, and the
-    # 5 s heartbeat timeout needs four or five 1 Hz heartbeats lost in a row (p ~ 1e-4 each
-    # second; a 3 s timeout tripped on two in a row and flapped here in CI). One episode is
-    # tolerated because a loaded 2-core CI machine can stall this test process (which also
-    # runs the proxy) for 0.2 s; repeated toggling fails the test.
-    episodes = [e for e in events if e.startswith("failsafe:")]
-    assert len(episodes) <= 1, events
+    # No flapping: losing 10 % of 100 Hz odometry never leaves a 0.2 s gap by itself (20
+    # losses in a row), and the 5 s heartbeat timeout needs four or five 1 Hz heartbeats
+    # lost in a row (a 3 s timeout tripped on two in a row and flapped here in CI). A loaded
+    # 2-core machine can stop the simulator, or this process (which runs the proxy and the
+    # companion), for 0.2 s; a stale-state failsafe counts only if no such stall, seen as a
+    # gap in what reached the proxy, came just before it.
+    unexplained = [(t, text) for t, text in failsafes
+                   if "state stale" not in text or not _stalled_before(t, gaps)]
+    assert not unexplained, (unexplained, failsafes, gaps)
 
 
 def test_total_loss_for_two_seconds_neutral_within_300ms_then_resumes():
@@ -73,9 +91,7 @@ def test_total_loss_for_two_seconds_neutral_within_300ms_then_resumes():
             s.proxy.blackout(2.0, direction="both")
             cut = time.monotonic()
             await asyncio.sleep(2.3)
-            neutral = [t for t, m in s.thrust_commands(since=cut)
-                       if m.chan1_raw == NEUTRAL and m.chan3_raw == NEUTRAL]
-            assert neutral and neutral[0] - cut <= 0.3
+            s.check_stale_gives_neutral(cut, NEUTRAL)  # within 0.3 s of the last sample
             await s.until(lambda: s.core.engaged, 3.0, "tracking resumed")
             before = s.core.sample.state.x
             await asyncio.sleep(2.0)
@@ -93,8 +109,10 @@ def test_exception_inside_a_tick_gives_neutral_and_the_loop_goes_on():
             s.service.faults.append(("raise", at, 0.0))
             await asyncio.sleep(1.0)
             assert s.core.tick_errors == 1
-            around = [m for t, m in s.thrust_commands(since=at - 0.005) if t < at + 0.05]
-            assert any(m.chan1_raw == NEUTRAL and m.chan3_raw == NEUTRAL for m in around)
+            # the failing tick's own output is neutral: one of the first two commands from
+            # about `at` on (the first may still come from the tick just before it)
+            first = [m for _, m in s.thrust_commands(since=at - 0.005)][:2]
+            assert any(m.chan1_raw == NEUTRAL and m.chan3_raw == NEUTRAL for m in first), first
             later = [m for t, m in s.thrust_commands(since=at + 0.3)]
             assert len(later) > 30 and any(m.chan1_raw != NEUTRAL for m in later)
             assert s.core.engaged
@@ -107,8 +125,12 @@ def _servo_pwm(conn, timeout=2.0):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_signals_send_neutral_before_exit(sig):
-    sim = SimProcess(["--gcs", "none", "--disturbances", "calm", "--start-paused"]).start()
+def test_signals_send_neutral_before_exit(sig, tmp_path):
+    # the simulator keeps a thruster command for 30 s here, so a neutral output after the
+    # signal can only come from the companion, not from the vehicle's own command timeout
+    cfg = sim_config(tmp_path, thrust_input__timeout_s=30.0)
+    sim = SimProcess(["--gcs", "none", "--disturbances", "calm", "--start-paused",
+                      "--config", str(cfg)]).start()
     comp = subprocess.Popen(
         [sys.executable, "-m", "usv_companion.cli", "--quiet", "--link",
          f"udpout:127.0.0.1:{sim.port}"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -138,17 +160,16 @@ def test_signals_send_neutral_before_exit(sig):
         comp.send_signal(sig)
         t_sig = time.monotonic()
         assert comp.wait(10) == 0
-        # neutral reaches the vehicle at once, well before its 1 s thruster timeout: drop
-        # what is buffered, then the servo outputs reported 0.3-0.8 s after the signal
-        time.sleep(max(0.0, t_sig + 0.3 - time.monotonic()))
+        # once the companion has exited, the servo outputs go neutral and stay neutral
         while gcs.recv_match(blocking=False) is not None:
             pass
-        fresh = []
-        while time.monotonic() < t_sig + 0.8:
-            pwm = _servo_pwm(gcs, 0.2)
-            if pwm is not None:
-                fresh.append(pwm)
-        assert fresh and all(p == (NEUTRAL, NEUTRAL) for p in fresh), fresh
+        pwm = _servo_pwm(gcs)
+        while pwm != (NEUTRAL, NEUTRAL) and time.monotonic() < t_sig + 5.0:
+            pwm = _servo_pwm(gcs)
+        assert pwm == (NEUTRAL, NEUTRAL), f"thrusters still at {pwm} after the companion exited"
+        t_hold = time.monotonic() + 0.5
+        held = [_servo_pwm(gcs, 0.2) for _ in iter(lambda: time.monotonic() < t_hold, False)]
+        assert held and all(p == (NEUTRAL, NEUTRAL) for p in held), held
     finally:
         if comp.poll() is None:
             comp.kill()

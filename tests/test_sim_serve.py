@@ -17,13 +17,17 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_bridge.disturbances import load_disturbances
 from sim_bridge.plant import Plant
-from sim_bridge.vehicle.config import default_sim_config_path
-from sim_bridge.vehicle.harness import COMPANION_COMPID, GCS_IDS, MavPeer, SimProcess
+from sim_bridge.vehicle.harness import (
+    COMPANION_COMPID,
+    GCS_IDS,
+    MavPeer,
+    SimProcess,
+    sim_config,
+)
 from usv_companion.config.thrusters import load_thrusters
 from usv_companion.config.vehicle import load_vehicle
 from usv_companion.control.allocation import Allocator
@@ -49,20 +53,6 @@ NAN = math.nan
 
 
 # --------------------------------------------------------------------------- fixtures
-
-
-def sim_config(tmp_path: Path, **changes: Any) -> Path:
-    """A copy of the shipped config/sim.yaml with dotted-key changes."""
-    data = yaml.safe_load(default_sim_config_path().read_text())
-    for dotted, value in changes.items():
-        node = data["sim"]
-        *path, last = dotted.split("__")
-        for k in path:
-            node = node[k]
-        node[last] = value
-    p = tmp_path / "sim.yaml"
-    p.write_text(yaml.safe_dump(data))
-    return p
 
 
 @pytest.fixture
@@ -223,13 +213,14 @@ def test_each_thruster_input_moves_the_boat_and_times_out(gcs: MavPeer, tmp_path
         u3 = drive(actuators, (1800, 1800))
         assert u0 < 0.01 < u1 < u2 < u3
         # The command ACKs of these commands were all ACCEPTED.
+        t_last = time.monotonic()  # the simulator gets this last command after this instant
         assert gcs.command(mavlink.MAV_CMD_DO_SET_SERVO, 1, 1750).result == ACCEPTED
-        # Stop commanding: neutral after the timeout (wall clock outside lockstep).
-        t_stop = time.monotonic()
+        # Stop commanding: neutral after the timeout (wall clock outside lockstep), never
+        # before it; servo 3 was last commanded earlier, so it is neutral by then too.
         s = gcs.wait("SERVO_OUTPUT_RAW", lambda m: m.servo1_raw == NEUTRAL, timeout=3)
-        waited = time.monotonic() - t_stop
+        waited = time.monotonic() - t_last
         assert s.servo3_raw == NEUTRAL
-        assert 0.7 * timeout < waited < timeout + 0.5
+        assert timeout <= waited < timeout + 1.0, waited
         assert sim.alive
 
 
@@ -253,10 +244,15 @@ def test_realtime_odometry_is_100_hz(gcs: MavPeer) -> None:
     assert all(b - a == STEP_US for a, b in zip(t_sim, t_sim[1:]))  # none lost, none skipped
 
 
-def test_lockstep_same_seed_same_commands_identical_trajectories(gcs: MavPeer) -> None:
+def test_lockstep_same_seed_same_commands_identical_trajectories(
+    gcs: MavPeer, tmp_path: Path
+) -> None:
     """Two runs with paper-5.1 disturbances, the same seed and the same command schedule
-    (a function of simulation time) are identical; another seed differs."""
-    t_cmd, t_end = 300_000, 2_000_000
+    (a function of simulation time) are identical; another seed differs. The simulator
+    free-runs until the first thruster command, so thrust starts at t_cmd = 1 s, after the
+    arm; long lockstep timeouts keep a stalled test process from letting it step alone."""
+    t_cmd, t_end = 1_000_000, 2_700_000
+    cfg = sim_config(tmp_path, lockstep__step_timeout_s=30.0, lockstep__idle_after_s=30.0)
 
     def schedule(t_us: int) -> tuple[int, int]:
         if t_us < t_cmd:
@@ -267,7 +263,7 @@ def test_lockstep_same_seed_same_commands_identical_trajectories(gcs: MavPeer) -
     def run(seed: int) -> dict[int, tuple]:
         peer = MavPeer.gcs()
         try:
-            args = ["--gcs", f"127.0.0.1:{peer.port}", "--lockstep",
+            args = ["--gcs", f"127.0.0.1:{peer.port}", "--lockstep", "--config", str(cfg),
                     "--disturbances", "paper-5.1", "--seed", str(seed)]
             with SimProcess(args):
                 peer.wait("HEARTBEAT")

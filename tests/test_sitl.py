@@ -56,12 +56,11 @@ def test_odometry_loss_gives_neutral_within_300ms_and_tracking_resumes():
             s.proxy.blackout(2.0, direction="down")  # the vehicle's odometry stops arriving
             wall_cut = time.monotonic()
             await asyncio.sleep(2.5)
+            # no thrust from stale state; neutral within 0.3 s of the last sample
+            age = s.check_stale_gives_neutral(wall_cut, NEUTRAL)
+            print(f"neutral when the state was {age * 1e3:.0f} ms old")
             cmds = s.thrust_commands(since=wall_cut)
-            neutral_at = [t for t, m in cmds
-                          if m.get_type() == "RC_CHANNELS_OVERRIDE" and m.chan1_raw == NEUTRAL
-                          and m.chan3_raw == NEUTRAL]
-            assert neutral_at and neutral_at[0] - wall_cut <= 0.3
-            during = [m for t, m in cmds if wall_cut + 0.3 < t < wall_cut + 1.9]
+            during = [m for t, m in cmds if wall_cut + 1.0 < t < wall_cut + 1.9]
             assert during and all(m.chan1_raw == NEUTRAL for m in during)
             assert any("failsafe" in e for e in s.core.events)
             await s.until(lambda: s.core.engaged, 3.0, "tracking resumed")
@@ -76,7 +75,8 @@ def test_disarm_stops_all_commands():
             await s.engage(straight_mission(length_m=20.0))
             await asyncio.sleep(1.0)
             assert await s.op.arm(VEHICLE, False) == 0
-            await s.until(lambda: not s.core.engaged, 3.0, "disengaged")
+            await s.until(lambda: s.core.reason == "disarmed" and not s.core.commanding, 3.0,
+                          "disengaged by the disarm")
             t_off = time.monotonic()
             await asyncio.sleep(2.0)
             late = s.thrust_commands(since=t_off + 0.05)

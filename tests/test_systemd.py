@@ -38,19 +38,22 @@ def test_ready_then_watchdog_and_no_ping_while_stalled(tmp_path):
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )
     got: list[tuple[float, str]] = []
-    t0 = time.monotonic()
+    t0 = time.monotonic()  # times below are from READY=1 (start-up time varies with load)
+    t_ready = None
     try:
-        while time.monotonic() - t0 < 6.0:
+        while time.monotonic() - (t_ready or t0) < 6.0 and time.monotonic() - t0 < 30.0:
             try:
                 data = sock.recv(4096)
             except TimeoutError:
                 continue
-            got.append((time.monotonic() - t0, data.decode()))
+            if t_ready is None and data == b"READY=1":
+                t_ready = time.monotonic()
+            got.append((time.monotonic() - (t_ready or t0), data.decode()))
         proc.send_signal(signal.SIGTERM)
         proc.wait(10)
         while True:
             try:
-                got.append((time.monotonic() - t0, sock.recv(4096).decode()))
+                got.append((time.monotonic() - (t_ready or t0), sock.recv(4096).decode()))
             except (TimeoutError, BlockingIOError):
                 break
     finally:

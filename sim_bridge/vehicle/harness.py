@@ -19,6 +19,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import yaml
+
+from sim_bridge.vehicle.config import default_sim_config_path
+
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil picks the v2 dialect from this
 from pymavlink import mavutil  # noqa: E402
 
@@ -30,6 +34,21 @@ GCS_IDS = (255, 190)  # MAVLink GCS convention: sysid 255, MAV_COMP_ID_MISSIONPL
 COMPANION_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER (SPEC 9)
 POLL_S = 0.05
 INT32_MAX = 0x7FFFFFFF
+
+
+def sim_config(directory: Path, **changes: Any) -> Path:
+    """A copy of the shipped config/sim.yaml in `directory` with dotted-key changes
+    (`lockstep__step_timeout_s=30.0` sets sim.lockstep.step_timeout_s); returns its path."""
+    data = yaml.safe_load(default_sim_config_path().read_text())
+    for dotted, value in changes.items():
+        node = data["sim"]
+        *path, last = dotted.split("__")
+        for k in path:
+            node = node[k]
+        node[last] = value
+    p = directory / "sim.yaml"
+    p.write_text(yaml.safe_dump(data))
+    return p
 
 
 class SimProcess:
