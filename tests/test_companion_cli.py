@@ -134,3 +134,22 @@ def test_bad_companion_config_names_the_key(tmp_path, old, new, key):
     p = _cli("--config", str(cfg), "--print-config")
     assert p.returncode == 2 and key in p.stderr and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_sitl_takes_the_simulator_port_from_its_start_line_or_says_it_never_started():
+    from usv_companion.service.sitl import _sim_port
+
+    async def go():
+        ok = asyncio.StreamReader()
+        ok.feed_data(b"usv-sim: VTec S-III sysid 1 compid 1 listening on udp 127.0.0.1:40123,"
+                     b" gcs 127.0.0.1:40124, realtime, disturbances calm, seed 0\n")
+        assert await _sim_port(ok, 1.0) == 40123
+        dead = asyncio.StreamReader()
+        dead.feed_data(b"usv-sim serve: bad --listen\n")
+        dead.feed_eof()
+        with pytest.raises(RuntimeError, match="exited before it was listening"):
+            await _sim_port(dead, 1.0)
+        silent = asyncio.StreamReader()
+        with pytest.raises(asyncio.TimeoutError):
+            await _sim_port(silent, 0.05)
+    asyncio.run(go())

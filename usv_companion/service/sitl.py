@@ -14,8 +14,8 @@ import contextlib
 import dataclasses
 import json
 import math
+import re
 import signal
-import socket
 import sys
 import time
 from pathlib import Path
@@ -36,10 +36,27 @@ END_MARGIN_S = 60.0  # wall-clock slack past the path's duration before giving u
 DEMO_MISSION = "missions/paper-5.2.waypoints"
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((LOOPBACK, 0))
-        return int(s.getsockname()[1])
+SIM_LISTEN_RE = re.compile(rb"listening on udp (?P<host>[^\s:]+):(?P<port>\d+)")
+"""The start line `usv-sim serve` prints once its socket is bound (`--listen HOST:0`)."""
+
+
+async def _sim_port(out: asyncio.StreamReader, timeout: float) -> int:
+    """The port in the simulator's start line (it binds `--listen HOST:0` itself)."""
+
+    async def first() -> int:
+        while line := await out.readline():
+            m = SIM_LISTEN_RE.search(line)
+            if m:
+                return int(m["port"])
+        raise RuntimeError("the simulator exited before it was listening")
+
+    return await asyncio.wait_for(first(), timeout)
+
+
+async def _drain(out: asyncio.StreamReader) -> None:
+    """Keep reading the simulator's stdout so it never blocks on a full pipe."""
+    while await out.read(4096):
+        pass
 
 
 @dataclasses.dataclass
@@ -68,24 +85,41 @@ def _status_line(core: CompanionCore) -> str:
 
 
 async def _run(cfg: CompanionConfig, opt: SitlOptions) -> int:
-    sim_port, gcs_port = free_udp_port(), free_udp_port()
+    items = read_mission_file(opt.mission or config_dir() / DEMO_MISSION)
+    # our ground-station link binds first; the simulator binds its own port and says which
+    operator = Operator(LinkUrl("udpin", LOOPBACK, 0))
+    await operator.open()
+    gcs_address = operator.link.local_address
+    assert gcs_address is not None
     timing = "odometry" if (opt.lockstep or opt.speedup) else "realtime"
-    settings = dataclasses.replace(
-        cfg.settings, link=f"udpout:{LOOPBACK}:{sim_port}", timing=timing
-    )
-    cfg = dataclasses.replace(cfg, settings=settings)
     mode = ["--lockstep"] if opt.lockstep else (
         ["--speedup", str(opt.speedup)] if opt.speedup else ["--realtime"]
     )
     sim_cmd = [
-        sys.executable, "-m", "sim_bridge.cli", "serve", "--listen", f"{LOOPBACK}:{sim_port}",
-        "--gcs", f"{LOOPBACK}:{gcs_port}", "--seed", str(opt.seed), "--disturbances",
+        sys.executable, "-m", "sim_bridge.cli", "serve", "--listen", f"{LOOPBACK}:0",
+        "--gcs", f"{LOOPBACK}:{gcs_address[1]}", "--seed", str(opt.seed), "--disturbances",
         opt.disturbances, "--start-paused", *mode,
     ]
-    items = read_mission_file(opt.mission or config_dir() / DEMO_MISSION)
     sim = await asyncio.create_subprocess_exec(
-        *sim_cmd, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE
+        *sim_cmd, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE
     )
+    assert sim.stdout is not None
+    try:
+        sim_port = await _sim_port(sim.stdout, SIM_START_TIMEOUT_S)
+    except (asyncio.TimeoutError, TimeoutError, RuntimeError) as exc:  # distinct on 3.10
+        operator.close()
+        if sim.returncode is None:
+            sim.kill()
+        await sim.wait()
+        err = (await sim.stderr.read()).decode(errors="replace") if sim.stderr else ""
+        why = str(exc) if isinstance(exc, RuntimeError) else "did not start in time"
+        sys.stderr.write(f"usv-companion --sitl: the simulator {why}\n{err[-2000:]}")
+        return 1
+    sim_stdout = asyncio.ensure_future(_drain(sim.stdout))
+    settings = dataclasses.replace(
+        cfg.settings, link=f"udpout:{LOOPBACK}:{sim_port}", timing=timing
+    )
+    cfg = dataclasses.replace(cfg, settings=settings)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -100,8 +134,6 @@ async def _run(cfg: CompanionConfig, opt: SitlOptions) -> int:
         print(("\r" + line + "\x1b[K") if tty else line, end="" if tty else "\n", flush=True)
 
     service = CompanionService(cfg, on_status=on_status)
-    operator = Operator(LinkUrl("udpin", LOOPBACK, gcs_port))
-    await operator.open()
     svc = asyncio.create_task(service.run(stop))
     vehicle = (cfg.settings.sysid, cfg.settings.autopilot_compid)
     rc = 0
@@ -140,6 +172,7 @@ async def _run(cfg: CompanionConfig, opt: SitlOptions) -> int:
                 sim.kill()
                 await sim.wait()
         err = (await sim.stderr.read()).decode(errors="replace") if sim.stderr else ""
+        await sim_stdout
     if tty and not (opt.quiet or opt.json):
         print()
     if rc == 1 and err.strip():
