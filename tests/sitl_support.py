@@ -28,6 +28,7 @@ LAG_PROBE_S = 0.005  # the lag monitor's sleep
 LAG_RECORD_S = 0.02  # a wake-up this late is a stalled event loop
 NEUTRAL_WITHIN_S = 0.3  # issue 4/6: neutral thrust within 0.3 s of losing the state
 STALL_BOUND_S = 1.0  # how late that may be when this process was stalled
+STRAGGLER_S = 0.05  # samples already in flight on loopback when the state is cut
 
 
 def straight_mission(length_m: float = 12.0, speed: float = 0.6, east: float = 0.0):
@@ -128,30 +129,33 @@ class Sitl:
         await self.until(lambda: self.core.engaged, 10.0, "engagement")
 
     def check_stale_gives_neutral(self, since: float, neutral: int) -> float:
-        """RC override, after the state stopped at `since`: every thrust command sent while the
-        last accepted sample is older than the odometry timeout (plus one tick) is neutral, and
-        the first comes within NEUTRAL_WITHIN_S of the last sample, unless this event loop was
-        stalled then (measured by the lag monitor, independent of the companion's ticks); then
-        within STALL_BOUND_S. Returns the first neutral command's age of state, seconds."""
+        """RC override, the state stopped at `since`. No thrust command is sent from a sample
+        older than the odometry timeout plus one tick (the decision is made at tick time,
+        the send is stamped a little later). In the episode of the last sample before the
+        cut, the first neutral command is sent within NEUTRAL_WITHIN_S of that sample, plus
+        whatever time this event loop was measured stalled meanwhile (the lag monitor, which
+        does not depend on the companion's ticks), at most STALL_BOUND_S. Returns its age."""
         timeout = self.service.cfg.settings.odometry_timeout_s
         tick = 1.0 / self.service.cfg.settings.control_rate_hz
-        aged = []  # (sent, age of the newest accepted sample then, command)
+        newest = []  # (sent, newest accepted sample then, command)
         for t, m in self.thrust_commands():
             k = bisect.bisect_right(self.samples, t)  # samples are appended in time order
-            last = self.samples[k - 1] if k else -math.inf
-            if t - last > timeout:
-                aged.append((t, t - last, m))
-        drive = [(t, age, m) for t, age, m in aged
-                 if age > timeout + tick and (m.chan1_raw, m.chan3_raw) != (neutral, neutral)]
+            newest.append((t, self.samples[k - 1] if k else -math.inf, m))
+        drive = [(t, t - a, m) for t, a, m in newest
+                 if t - a > timeout + tick and (m.chan1_raw, m.chan3_raw) != (neutral, neutral)]
         assert not drive, f"thrust from stale state: {drive[:3]}"
-        after = [(t, age, m) for t, age, m in aged if t >= since]
-        assert after, "no command once the state was stale"
-        t, age, m = after[0]
-        assert (m.chan1_raw, m.chan3_raw) == (neutral, neutral), m
-        stalled = any(t_end - lag <= t and t_end >= t - age for t_end, lag in self.stalls)
-        bound = STALL_BOUND_S if stalled else NEUTRAL_WITHIN_S
-        assert age <= bound, (age, self.stalls)
-        return age
+        k = bisect.bisect_right(self.samples, since + STRAGGLER_S)
+        assert k, "no sample before the cut"
+        last = self.samples[k - 1]
+        neutral_at = [t for t, a, m in newest if a == last and t - a > timeout
+                      and (m.chan1_raw, m.chan3_raw) == (neutral, neutral)]
+        assert neutral_at, "no neutral command once the state was stale"
+        t = neutral_at[0]
+        stalled = sum(max(0.0, min(t_end, t) - max(t_end - lag, last))
+                      for t_end, lag in self.stalls)
+        bound = min(NEUTRAL_WITHIN_S + stalled, STALL_BOUND_S)
+        assert t - last <= bound, (t - last, bound, self.stalls)
+        return t - last
 
     def thrust_commands(self, since: float = 0.0) -> list[tuple[float, Any]]:
         kinds = ("RC_CHANNELS_OVERRIDE", "COMMAND_LONG")

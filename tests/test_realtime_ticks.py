@@ -260,10 +260,11 @@ async def _udp_run(seconds: float, per_period: int) -> tuple[CompanionService, f
 def test_over_udp_the_loop_runs_at_the_control_rate(per_period):
     svc, elapsed = asyncio.run(_udp_run(2.0, per_period))
     assert len(svc.arrival_times) >= 0.8 * per_period * len(svc.tick_times)
-    # one tick per 10 ms window, never more; a stalled test process skips windows by design,
-    # so the rate is bounded above and the typical period (the median) is checked
+    # one tick per 10 ms window, never more; a stalled test process skips windows by design
+    # (one long gap), a loop that skips windows makes many: >= 90 % of periods are 10 +- 2 ms
     assert len(svc.tick_times) / elapsed <= 102.0
-    assert statistics.median(np.diff(svc.tick_times)) == pytest.approx(PERIOD, abs=0.001)
+    periods = np.diff(svc.tick_times)
+    assert np.mean(np.abs(periods - PERIOD) <= 0.002) >= 0.9, np.percentile(periods, [5, 50, 95])
     if per_period == 1:  # samples are used as they arrive, not at a later grid point
         assert len(svc.latencies) >= 0.9 * len(svc.tick_times)
         assert statistics.median(svc.latencies) < 0.002

@@ -80,6 +80,9 @@ def test_lossy_link_still_tracks_and_failsafe_does_not_flap():
     unexplained = [(t, text) for t, text in failsafes
                    if "state stale" not in text or not _stalled_before(t, gaps)]
     assert not unexplained, (unexplained, failsafes, gaps)
+    # the proxy shares this event loop with the companion, so a companion blocking its own
+    # loop would also look like a stall: a few explained episodes at most
+    assert len(failsafes) <= 2, (failsafes, gaps)
 
 
 def test_total_loss_for_two_seconds_neutral_within_300ms_then_resumes():
@@ -109,9 +112,9 @@ def test_exception_inside_a_tick_gives_neutral_and_the_loop_goes_on():
             s.service.faults.append(("raise", at, 0.0))
             await asyncio.sleep(1.0)
             assert s.core.tick_errors == 1
-            # the failing tick's own output is neutral: one of the first two commands from
-            # about `at` on (the first may still come from the tick just before it)
-            first = [m for _, m in s.thrust_commands(since=at - 0.005)][:2]
+            # the failing tick's own output is neutral: one of the first two commands sent
+            # from `at` on (the tick just before it may have been sent at `at`, no other)
+            first = [m for _, m in s.thrust_commands(since=at)][:2]
             assert any(m.chan1_raw == NEUTRAL and m.chan3_raw == NEUTRAL for m in first), first
             later = [m for t, m in s.thrust_commands(since=at + 0.3)]
             assert len(later) > 30 and any(m.chan1_raw != NEUTRAL for m in later)
@@ -169,6 +172,7 @@ def test_signals_send_neutral_before_exit(sig, tmp_path):
         assert pwm == (NEUTRAL, NEUTRAL), f"thrusters still at {pwm} after the companion exited"
         t_hold = time.monotonic() + 0.5
         held = [_servo_pwm(gcs, 0.2) for _ in iter(lambda: time.monotonic() < t_hold, False)]
+        held = [p for p in held if p is not None]  # a stalled simulator may skip a report
         assert held and all(p == (NEUTRAL, NEUTRAL) for p in held), held
     finally:
         if comp.poll() is None:

@@ -276,6 +276,11 @@ def test_lockstep_same_seed_same_commands_identical_trajectories(
                 ]
                 hb = [m for m in drv.other if m.get_type() == "HEARTBEAT" and m.base_mode & ARMED]
                 assert hb and hb[0] is not None
+                # armed before the schedule's thrust began (else the runs cannot agree): every
+                # output from t_cmd on is the schedule's, none is neutral
+                late = [m.time_usec for m in drv.servo if t_cmd + 2 * STEP_US <= m.time_usec
+                        and NEUTRAL in (m.servo1_raw, m.servo3_raw)]
+                assert [m for m in drv.servo if m.time_usec >= t_cmd] and not late, late[:3]
         finally:
             peer.close()
         traj = {t: (m.x, m.y, m.q[3], m.vx, m.vy, m.yawspeed) for t, m in drv.odometry.items()}

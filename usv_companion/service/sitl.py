@@ -1,6 +1,6 @@
 """`usv-companion --sitl`: the bundled simulator and the service, closed loop on loopback.
 
-Starts `usv-sim serve` as a child process on free UDP ports, runs the companion
+Starts `usv-sim serve` as a child process on a UDP port it binds itself, runs the companion
 service against it, and plays the operator (a ground-station link of its own): upload
 the demo trajectory (the paper's 5.2 path as mission items) to the vehicle, arm, switch
 to GUIDED, watch the companion track it, then disarm and stop. The onboard package
@@ -18,18 +18,22 @@ import re
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from usv_companion.config.companion import ROVER_MODES, CompanionConfig
 from usv_companion.config.loader import config_dir
 from usv_companion.mavlink.link import LinkUrl
+from usv_companion.mavlink.mission_items import MissionItem
 from usv_companion.service.core import CompanionCore
 from usv_companion.service.operator import Operator, read_mission_file
 from usv_companion.service.runner import CompanionService
 
 LOOPBACK = "127.0.0.1"
 SIM_START_TIMEOUT_S = 20.0
+SIM_STOP_TIMEOUT_S = 5.0  # SIGTERM, then SIGKILL after this
+SIM_STDERR_TAIL = 2000  # bytes of the simulator's stderr kept for an error report
 MIRROR_TIMEOUT_S = 20.0
 ENGAGE_TIMEOUT_S = 20.0
 END_MARGIN_S = 60.0  # wall-clock slack past the path's duration before giving up
@@ -53,10 +57,12 @@ async def _sim_port(out: asyncio.StreamReader, timeout: float) -> int:
     return await asyncio.wait_for(first(), timeout)
 
 
-async def _drain(out: asyncio.StreamReader) -> None:
-    """Keep reading the simulator's stdout so it never blocks on a full pipe."""
-    while await out.read(4096):
-        pass
+async def _drain(out: asyncio.StreamReader, tail: bytearray | None = None) -> None:
+    """Keep reading a pipe of the simulator so it never blocks on it; keep its tail."""
+    while chunk := await out.read(4096):
+        if tail is not None:
+            tail += chunk
+            del tail[:-SIM_STDERR_TAIL]
 
 
 @dataclasses.dataclass
@@ -84,47 +90,88 @@ def _status_line(core: CompanionCore) -> str:
     )
 
 
-async def _run(cfg: CompanionConfig, opt: SitlOptions) -> int:
-    items = read_mission_file(opt.mission or config_dir() / DEMO_MISSION)
-    # our ground-station link binds first; the simulator binds its own port and says which
-    operator = Operator(LinkUrl("udpin", LOOPBACK, 0))
-    await operator.open()
-    gcs_address = operator.link.local_address
-    assert gcs_address is not None
-    timing = "odometry" if (opt.lockstep or opt.speedup) else "realtime"
+async def _start_sim(opt: SitlOptions, gcs_port: int) -> asyncio.subprocess.Process:
     mode = ["--lockstep"] if opt.lockstep else (
         ["--speedup", str(opt.speedup)] if opt.speedup else ["--realtime"]
     )
-    sim_cmd = [
+    return await asyncio.create_subprocess_exec(
         sys.executable, "-m", "sim_bridge.cli", "serve", "--listen", f"{LOOPBACK}:0",
-        "--gcs", f"{LOOPBACK}:{gcs_address[1]}", "--seed", str(opt.seed), "--disturbances",
+        "--gcs", f"{LOOPBACK}:{gcs_port}", "--seed", str(opt.seed), "--disturbances",
         opt.disturbances, "--start-paused", *mode,
-    ]
-    sim = await asyncio.create_subprocess_exec(
-        *sim_cmd, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
     )
-    assert sim.stdout is not None
-    try:
-        sim_port = await _sim_port(sim.stdout, SIM_START_TIMEOUT_S)
-    except (asyncio.TimeoutError, TimeoutError, RuntimeError) as exc:  # distinct on 3.10
-        operator.close()
-        if sim.returncode is None:
+
+
+async def _stop_sim(sim: asyncio.subprocess.Process) -> None:
+    if sim.returncode is None:
+        sim.terminate()
+        try:
+            await asyncio.wait_for(sim.wait(), SIM_STOP_TIMEOUT_S)
+        except asyncio.TimeoutError:
             sim.kill()
-        await sim.wait()
-        err = (await sim.stderr.read()).decode(errors="replace") if sim.stderr else ""
-        why = str(exc) if isinstance(exc, RuntimeError) else "did not start in time"
-        sys.stderr.write(f"usv-companion --sitl: the simulator {why}\n{err[-2000:]}")
-        return 1
-    sim_stdout = asyncio.ensure_future(_drain(sim.stdout))
-    settings = dataclasses.replace(
-        cfg.settings, link=f"udpout:{LOOPBACK}:{sim_port}", timing=timing
-    )
-    cfg = dataclasses.replace(cfg, settings=settings)
+            await sim.wait()
+
+
+async def _run(cfg: CompanionConfig, opt: SitlOptions) -> int:
+    items = read_mission_file(opt.mission or config_dir() / DEMO_MISSION)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
+    # our ground-station link binds first; the simulator binds its own port and says which
+    operator = Operator(LinkUrl("udpin", LOOPBACK, 0))
+    await operator.open()
+    gcs_address = operator.link.local_address
+    assert gcs_address is not None
+    try:
+        sim = await _start_sim(opt, gcs_address[1])
+    except OSError as exc:
+        operator.close()
+        sys.stderr.write(f"usv-companion --sitl: cannot start the simulator: {exc}\n")
+        return 1
+    assert sim.stdout is not None and sim.stderr is not None
+    err = bytearray()
+    pipes = [asyncio.ensure_future(_drain(sim.stderr, err))]
+    service: CompanionService | None = None
+    rc = 1
+    try:
+        try:
+            sim_port = await _wait_or_stop(_sim_port(sim.stdout, SIM_START_TIMEOUT_S), stop)
+        except _Stopped:
+            rc = 130
+            return rc
+        except (asyncio.TimeoutError, TimeoutError, RuntimeError) as exc:  # distinct on 3.10
+            why = str(exc) if isinstance(exc, RuntimeError) else "did not start in time"
+            sys.stderr.write(f"usv-companion --sitl: the simulator {why}\n")
+            return rc
+        pipes.append(asyncio.ensure_future(_drain(sim.stdout)))
+        settings = dataclasses.replace(
+            cfg.settings, link=f"udpout:{LOOPBACK}:{sim_port}",
+            timing="odometry" if (opt.lockstep or opt.speedup) else "realtime",
+        )
+        cfg = dataclasses.replace(cfg, settings=settings)
+        service = CompanionService(cfg, on_status=_status_printer(opt))
+        rc, elapsed = await _fly(service, operator, items, stop)
+    finally:
+        operator.close()
+        await _stop_sim(sim)
+        await asyncio.gather(*pipes)
+        if rc == 1 and err.strip():
+            sys.stderr.write("simulator said:\n" + err.decode(errors="replace"))
+    if sys.stdout.isatty() and not (opt.quiet or opt.json):
+        print()
+    summary = _summary(service.core, opt, elapsed)
+    if opt.json:
+        print(json.dumps(summary, sort_keys=True))
+    else:
+        print("summary")
+        for k, v in summary.items():
+            print(f"  {k:32s} {'n/a' if v is None else v}")
+    return rc
+
+
+def _status_printer(opt: SitlOptions) -> Callable[[CompanionCore], None]:
     tty = sys.stdout.isatty()
 
     def on_status(core: CompanionCore) -> None:
@@ -133,9 +180,15 @@ async def _run(cfg: CompanionConfig, opt: SitlOptions) -> int:
         line = _status_line(core)
         print(("\r" + line + "\x1b[K") if tty else line, end="" if tty else "\n", flush=True)
 
-    service = CompanionService(cfg, on_status=on_status)
+    return on_status
+
+
+async def _fly(service: CompanionService, operator: Operator, items: list[MissionItem],
+               stop: asyncio.Event) -> tuple[int, float]:
+    """The operator's part: upload, arm, GUIDED, wait for the end, disarm. (rc, seconds)."""
     svc = asyncio.create_task(service.run(stop))
-    vehicle = (cfg.settings.sysid, cfg.settings.autopilot_compid)
+    s = service.cfg.settings
+    vehicle = (s.sysid, s.autopilot_compid)
     rc = 0
     t_start = time.monotonic()
     try:
@@ -147,8 +200,7 @@ async def _run(cfg: CompanionConfig, opt: SitlOptions) -> int:
         await _until(lambda: core.mission_source == "autopilot", MIRROR_TIMEOUT_S, stop,
                      "the companion did not mirror the mission")
         await _wait_or_stop(operator.arm(vehicle, True), stop)
-        await _wait_or_stop(operator.set_mode(vehicle, ROVER_MODES[cfg.settings.engage_mode]),
-                            stop)
+        await _wait_or_stop(operator.set_mode(vehicle, ROVER_MODES[s.engage_mode]), stop)
         await _until(lambda: core.trajectory is not None or core.completed_count > 0,
                      ENGAGE_TIMEOUT_S, stop, "the companion did not engage")
         duration = core.trajectory.duration if core.trajectory is not None else 0.0
@@ -163,28 +215,7 @@ async def _run(cfg: CompanionConfig, opt: SitlOptions) -> int:
     finally:
         stop.set()
         await svc
-        operator.close()
-        if sim.returncode is None:
-            sim.terminate()
-            try:
-                await asyncio.wait_for(sim.wait(), 5.0)
-            except asyncio.TimeoutError:
-                sim.kill()
-                await sim.wait()
-        err = (await sim.stderr.read()).decode(errors="replace") if sim.stderr else ""
-        await sim_stdout
-    if tty and not (opt.quiet or opt.json):
-        print()
-    if rc == 1 and err.strip():
-        sys.stderr.write("simulator said:\n" + err[-2000:])
-    summary = _summary(service.core, opt, time.monotonic() - t_start)
-    if opt.json:
-        print(json.dumps(summary, sort_keys=True))
-    else:
-        print("summary")
-        for k, v in summary.items():
-            print(f"  {k:32s} {'n/a' if v is None else v}")
-    return rc
+    return rc, time.monotonic() - t_start
 
 
 class _Stopped(Exception):
