@@ -95,14 +95,14 @@ class ImpairmentProxy:
 
     def _received(self, data: bytes, addr: Address, from_upstream: bool) -> None:
         loop = asyncio.get_running_loop()
+        now = loop.time()
         if not from_upstream:
             self.client = addr
         else:
-            now = loop.time()
             if self._last_upstream is not None and now - self._last_upstream >= GAP_RECORD_S:
                 self.upstream_gaps.append((now, now - self._last_upstream))
             self._last_upstream = now
-        blocked = loop.time() < self.blackout_until[from_upstream]
+        blocked = now < self.blackout_until[from_upstream]
         rng = self.rng[from_upstream]
         if blocked or rng.random() < self.imp.loss:
             self.stats["dropped"] += 1
