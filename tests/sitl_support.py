@@ -41,6 +41,14 @@ def straight_mission(length_m: float = 12.0, speed: float = 0.6, east: float = 0
     ]
 
 
+def overlapping(pauses: list[tuple[float, float]], t0: float, t1: float,
+                min_s: float = 0.0) -> list[tuple[float, float]]:
+    """The parts inside [t0, t1] of pauses (end time, length) at least `min_s` long: the
+    lag monitor's stalls, or the proxy's upstream arrival gaps."""
+    return [(max(end - length, t0), min(end, t1)) for end, length in pauses
+            if length >= min_s and end - length <= t1 and end >= t0]
+
+
 class Sitl:
     def __init__(self, sim_args: list[str], impairment: Impairment | None = None,
                  proxy_seed: int = 0, log_dir: str = "", **settings: Any) -> None:
@@ -151,8 +159,7 @@ class Sitl:
                       and (m.chan1_raw, m.chan3_raw) == (neutral, neutral)]
         assert neutral_at, "no neutral command once the state was stale"
         t = neutral_at[0]
-        stalled = sum(max(0.0, min(t_end, t) - max(t_end - lag, last))
-                      for t_end, lag in self.stalls)
+        stalled = sum(b - a for a, b in overlapping(self.stalls, last, t))
         bound = min(NEUTRAL_WITHIN_S + stalled, STALL_BOUND_S)
         assert t - last <= bound, (t - last, bound, self.stalls)
         return t - last

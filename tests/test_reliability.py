@@ -10,7 +10,7 @@ import sys
 import time
 
 import pytest
-from sitl_support import COMPANION, VEHICLE, Sitl, straight_mission
+from sitl_support import COMPANION, VEHICLE, Sitl, overlapping, straight_mission
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -62,8 +62,7 @@ def _stalled_before(t: float, gaps: list[tuple[float, float]]) -> bool:
     """Did the simulator's stream stop reaching the proxy (a process not running) for at
     least STALL_S in the 0.3 s before `t`? Loss is applied after arrival, so it never
     shows as a gap here."""
-    return any(gap >= STALL_S and t_arr - gap <= t and t_arr >= t - 0.3
-               for t_arr, gap in gaps)
+    return bool(overlapping(gaps, t - 0.3, t, STALL_S))
 
 
 def test_lossy_link_still_tracks_and_failsafe_does_not_flap():
