@@ -105,6 +105,17 @@ controller:
                           # a limit cycle that a late estimate starts widens them too
     T_noise: 1.0
     thrust_rate: 0.0      # largest change of a thruster's commanded thrust [N/s] (0: none)
+    # Eq (46)'s along-track loop, its own (usv_companion/guidance/tracking.py,
+    # AlongTrackIntegral): an integral removes the steady lead b / k_U that a speed
+    # estimate reading b low leaves (ArduPilot's EKF3 measured: b = 0.018 m/s RTK-like,
+    # 0.023 m/s standard GNSS: the boat ran 0.14 m ahead of its reference), and a stiffer
+    # k_U than the paper's 0.1 (a 10 s position loop) holds the along-track wander that
+    # the estimate's surge errors integrate into. k_I_x from the loop, not a search:
+    # x_e'' + k_U x_e' + k_I_x x_e = 0 at damping 0.7 gives k_I_x = (k_U / 1.4)^2.
+    k_U: 0.2              # [1/s] along-track gain (guidance.k_U: the paper's, other controllers)
+    k_I_x: 0.02           # [1/s^2] (0: eq 46 as printed); (0.2 / 1.4)^2, time constant 10 s
+    dU_I_max: 0.05        # [m/s]: about twice the largest speed bias measured
+    I_window_m: 0.5       # [m]: integrates only near the reference (not while joining)
 guidance:                 # eqs 44-48
   k_U: 0.1                # along-track gain
   Delta_L: 1.0            # look-ahead distance [m]

@@ -73,10 +73,16 @@ presets:
         correlation_s: 12.0      # measured 2.2-13.8 s
         bias: 0.0165             # measured +0.0164..+0.0165 rad (0.95 deg) on every seed:
                                  # the EKF's yaw against the physics' heading
-      velocity:                  # body u and v, each [m/s]
-        sigma: 0.016             # measured rms 0.019 m/s (u: bias -0.018, i.e. the speed
-                                 # read 3.6 % low at 0.5 m/s) and 0.013 m/s (v: bias +0.009)
-        correlation_s: 3.0       # measured 1.5-6.6 s
+      velocity:                  # body u [m/s] (and v where `sway` is not given)
+        sigma: 0.006             # measured spread 0.005-0.007 m/s about the bias (rms 0.019)
+        correlation_s: 5.0       # measured 3.4-6.6 s
+        bias: -0.018             # measured -0.018 m/s on every seed: the speed reads 3.6 %
+                                 # low at 0.5 m/s (the boat runs b / k_U ahead of its
+                                 # reference under eq 46 without an along-track integral)
+      sway:                      # body v [m/s]
+        sigma: 0.010             # measured spread 0.009-0.011 m/s about the bias (rms 0.013)
+        correlation_s: 2.0       # measured 1.5-2.2 s
+        bias: 0.009              # measured +0.009 m/s on every seed
       yaw_rate:
         sigma: 0.005             # measured 0.0047-0.0051 rad/s about the lagged truth
         correlation_s: 0.04      # measured 0.04 s (one to two samples)
@@ -105,10 +111,15 @@ presets:
                                  # simulated compass is ideal: measured 0.0017 rad spread on
                                  # the field bias of 0.0165 rad, kept from field)
         correlation_s: 10.0      # slowly varying (motor current interference); a choice
-      velocity:
-        sigma: 0.027             # measured rms 0.026-0.028 m/s (u bias -0.023, v +0.014) with
-                                 # SIM_GPS1_VERR 0.1 m/s, SIM_GPS1_ACC 2.5 (same command)
+      velocity:                  # with SIM_GPS1_VERR 0.1 m/s, SIM_GPS1_ACC 2.5 (same command):
+        sigma: 0.014             # measured rms 0.026-0.028 m/s per axis: about the u bias,
+                                 # sqrt(0.027^2 - 0.023^2)
         correlation_s: 2.0       # measured 1.2-4.0 s
+        bias: -0.023             # measured u bias
+      sway:
+        sigma: 0.023             # about the v bias, sqrt(0.027^2 - 0.014^2)
+        correlation_s: 2.0       # measured 1.2-4.0 s
+        bias: 0.014              # measured v bias
 
   field-px4:                     # as field, with PX4 streaming ODOMETRY at 30 Hz
     base: field

@@ -72,7 +72,8 @@ class Sensing:
     loop_rate_hz: float = 0.0  # the autopilot's main loop: samples leave on its ticks; 0: any tick
     position: ChannelNoise = ChannelNoise()
     heading: ChannelNoise = ChannelNoise()
-    velocity: ChannelNoise = ChannelNoise()
+    velocity: ChannelNoise = ChannelNoise()  # body u, and v unless `sway` is given
+    sway: ChannelNoise | None = None  # body v when its error differs from u's
     yaw_rate: ChannelNoise = ChannelNoise()
 
     def validate(self) -> None:

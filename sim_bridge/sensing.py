@@ -141,8 +141,9 @@ class StateEstimate:
         rate = params.rate_hz if self.enabled else 1.0 / dt
         self.rate_hz = rate
         self.loop_rate_hz = params.loop_rate_hz if self.enabled else 0.0
-        noises = (params.position, params.position, params.heading, params.velocity,
-                  params.velocity, params.yaw_rate)
+        sway = params.velocity if params.sway is None else params.sway
+        noises = (params.position, params.position, params.heading, params.velocity, sway,
+                  params.yaw_rate)
         self.errors = GaussMarkov(noises, 1.0 / rate, batch)
         self.batch = batch
         self.noisy = self.enabled and any(n.sigma > 0.0 for n in noises)

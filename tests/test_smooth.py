@@ -96,12 +96,14 @@ def test_a_bad_yaml_value_names_its_key():
         control_from_mapping(data, "control.yaml")
 
 
-def test_c_batch_equals_numpy_batch_equals_float(monkeypatch, control, vehicle):
-    """Perturbed plants, the paper's 5.2 sea, 35 s: C == numpy to 1e-9 == single float run."""
+@pytest.mark.parametrize("name", ["aitsmc-smooth", "aitsmc-gentle"])
+def test_c_batch_equals_numpy_batch_equals_float(monkeypatch, control, vehicle, name):
+    """Perturbed plants, the paper's 5.2 sea, 35 s: C == numpy to 1e-9 == single float run
+    (aitsmc-gentle: with the guidance's along-track integral)."""
     spec = load_scenario("trajectory")
     dist = load_disturbances(spec.disturbances)
     seeds = [3, 8, 21]
-    cfg = control.with_controller("aitsmc-smooth")
+    cfg = control.with_controller(name)
     plant = perturbed_params(vehicle, seeds, 0.2)
     args = (spec, cfg, plant, vehicle, dist, seeds)
     monkeypatch.setenv(kernels.ENV_BACKEND, "c")

@@ -122,13 +122,20 @@ class SmoothAitsmcGains:
 @dataclass(frozen=True)
 class GentleAitsmcGains(SmoothAitsmcGains):
     """`aitsmc-gentle`: `aitsmc-smooth`'s settings plus the largest change of each
-    thruster's commanded thrust per second (thrust_rate [N/s], 0: none)."""
+    thruster's commanded thrust per second (thrust_rate [N/s], 0: none) and the
+    guidance's along-track integral (k_I_x = 0: none)."""
 
     thrust_rate: float
+    k_U: float  # its own along-track gain of eq (46) [1/s] (the guidance section's: the paper's)
+    k_I_x: float  # along-track integral gain [1/s^2] (guidance.tracking.AlongTrackIntegral)
+    dU_I_max: float  # bound on its speed correction [m/s]
+    I_window_m: float  # it integrates while |x_e| and |y_e| are within this [m]
 
     def validate(self) -> None:
         super().validate()
-        require_nonnegative("thrust_rate", self.thrust_rate)
+        require_positive("k_U", self.k_U)
+        for k in ("thrust_rate", "k_I_x", "dU_I_max", "I_window_m"):
+            require_nonnegative(k, getattr(self, k))
 
 
 @dataclass(frozen=True)

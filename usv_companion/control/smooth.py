@@ -140,6 +140,9 @@ class GentleAitsmc(SmoothAitsmc):
     def __init__(self, gains: GentleAitsmcGains, vp: VehicleParams, xp: Namespace) -> None:
         super().__init__(gains, vp, xp)
         self.thrust_rate = gains.thrust_rate
+        # for the pipeline's guidance: its along-track gain and integral
+        self.k_U = gains.k_U
+        self.k_I_x, self.dU_I_max, self.I_window_m = gains.k_I_x, gains.dU_I_max, gains.I_window_m
         self.T_port_last: Any = 0.0
         self.T_stbd_last: Any = 0.0
 

@@ -70,6 +70,47 @@ class SideslipFilter:
         return self.beta
 
 
+class AlongTrackIntegral:
+    """Integral of the along-track error x_e (eq 44) as a speed correction dU [m/s].
+
+    Eq (46)'s `-k_U x_e` leaves a steady along-track error b / k_U under a steady speed
+    error b: a speed estimate that reads low (measured on ArduPilot's EKF3: -0.018 m/s,
+    docs/benchmarks.md) puts the boat 0.14-0.18 m ahead of its reference point. A
+    controller may ask (`k_I_x` [1/s^2], `dU_I_max` [m/s], `I_window_m` [m]) for
+
+        x_I dot = x_e  while |x_e| <= I_window_m and |y_e| <= I_window_m,
+        dU = k_I_x x_I,  |dU| <= dU_I_max (x_I clamped there: no windup),
+
+    subtracted in eq (46). k_I_x = 0 (the paper's controllers) gives dU = 0.
+    """
+
+    STATE = ("x_I",)
+
+    def __init__(self, k_I_x: float, dU_I_max: float, I_window_m: float, xp: Namespace) -> None:
+        self.k_I_x = k_I_x
+        self.x_I_max = dU_I_max / k_I_x if k_I_x > 0.0 else 0.0
+        self.window = I_window_m
+        self.xp = xp
+        self.x_I: Any = 0.0
+
+    def reset(self) -> None:
+        self.x_I = 0.0
+
+    @property
+    def dU(self) -> Any:
+        return self.k_I_x * self.x_I
+
+    def step(self, dt: float, x_e: Any, y_e: Any) -> Any:
+        """Integrate this tick's errors; returns the correction for the next tick."""
+        if self.k_I_x == 0.0:
+            return self.dU
+        xp = self.xp
+        near = (xp.abs(x_e) <= self.window) & (xp.abs(y_e) <= self.window)
+        x_I = self.x_I + xp.where(near, dt * x_e, 0.0 * x_e)
+        self.x_I = xp.clip(x_I, -self.x_I_max, self.x_I_max)
+        return self.dU
+
+
 class TrajectoryGuidance:
     """Stateless map from (p_d(t), pdot_d(t), boat state, sideslip) to (u_d, psi_d)."""
 
@@ -81,7 +122,9 @@ class TrajectoryGuidance:
         """The measured sideslip of eq (47), floored (module docstring)."""
         return sideslip(u, v, self.p.u_beta_min, self.xp)
 
-    def step(self, ref: TrajectoryPoint, x: Any, y: Any, v: Any, beta: Any) -> GuidanceOutput:
+    def step(self, ref: TrajectoryPoint, x: Any, y: Any, v: Any, beta: Any,
+             dU: Any = 0.0) -> GuidanceOutput:
+        """`dU`: the along-track integral's speed correction (`AlongTrackIntegral`)."""
         xp, p = self.xp, self.p
         gamma_p = xp.atan2(ref.ydot, ref.xdot)
         U_d = xp.sqrt(ref.xdot * ref.xdot + ref.ydot * ref.ydot)
@@ -90,7 +133,7 @@ class TrajectoryGuidance:
         x_e = cg * dx + sg * dy  # eq (44)
         y_e = -sg * dx + cg * dy
         L = p.Delta_L
-        U_pseudo = (U_d - p.k_U * x_e) * xp.sqrt(y_e * y_e + L * L) / L  # eq (46)
+        U_pseudo = (U_d - p.k_U * x_e - dU) * xp.sqrt(y_e * y_e + L * L) / L  # eq (46)
         u_sq = xp.maximum(U_pseudo * U_pseudo - v * v, 0.0)
         u_d = xp.where(U_pseudo > 0.0, xp.clip(xp.sqrt(u_sq), 0.0, p.u_max), 0.0)  # eqs 45, 48
         psi_d = xp.wrap(gamma_p + xp.atan(-y_e / L) - beta)  # eq (47)

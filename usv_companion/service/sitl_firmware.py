@@ -171,9 +171,16 @@ async def _run(cfg: CompanionConfig, opt: SitlOptions, binary: Path) -> int:
             return rc
         pipes.append(asyncio.ensure_future(_drain(physics.stdout)))
         await fw.start()
+        # At a speed-up the way from a command to its echo (this process, the sockets) is
+        # wall time, N times as many firmware seconds: the effect check's window and
+        # timeout, counted on the firmware's clock, widen by N (a wrong SYSID_MYGCS is
+        # still caught, within N x timeout_s of firmware time)
+        e = cfg.settings.effect_check
+        effect = dataclasses.replace(e, timeout_s=e.timeout_s * speedup,
+                                     lag_s=e.lag_s * speedup)
         settings = dataclasses.replace(
             cfg.settings, link=f"udpin:{LOOPBACK}:{companion_port}", autopilot="ardupilot",
-            timing="odometry" if opt.speedup else "realtime",
+            timing="odometry" if opt.speedup else "realtime", effect_check=effect,
         )
         clock: Any = time.monotonic
         observe = None
