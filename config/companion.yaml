@@ -60,6 +60,9 @@ companion:
     verify_period_s: 5.0         # engaged on an autopilot mission without mission ids (ArduPilot):
                                  # read it again this often to see edits of the same length
     verify_budget_bytes_s: 1500  # ... but less often if that takes more link than this on average [B/s]
+    upload_probe_period_s: 1.0   # ... and between reads ask for the item count this often (~40 B/s): an
+                                 # autopilot busy with a ground station's upload refuses it, and the
+                                 # mission is read as soon as the upload is over; 0 = off
   logs:                          # sized for an SD card: README "Logs and reports", docs/benchmarks.md
     dir: ""                      # folder for usv-companion.tlog and ticks.csv; "" = no logs (--log-dir)
     tlog: true                   # MAVLink .tlog: every frame sent and received (the streams below

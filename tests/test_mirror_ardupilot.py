@@ -114,7 +114,10 @@ def watch_overrides(h: Harness) -> tuple[list[float], list[float]]:
 
 
 def downloads(h: Harness, since: int = 0) -> int:
-    return sum(1 for m in h.sent[since:] if m.get_type() == "MISSION_REQUEST_LIST")
+    """Reads of the whole mission (each asks for item 0 first; an upload probe asks for the
+    count only)."""
+    return sum(1 for m in h.sent[since:]
+               if m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and m.seq == 0)
 
 
 # ----------------------------------------------------------------------- the profile's rules
@@ -152,6 +155,42 @@ def test_watching_reads_are_paced_by_the_bytes_they_take():
     mirror.read_bytes, mirror.client = 10, client
     mirror._check_done(1.0)
     assert mirror.watch_pause_s == m.verify_period_s
+
+
+def test_an_upload_seen_by_a_probe_is_read_when_it_ends():
+    """Between watching reads a lone MISSION_REQUEST_LIST probes: DENIED (a ground station
+    uploading, MissionItemProtocol.cpp) and then a MISSION_COUNT of the same count start a
+    read at once; a same count without a refusal starts none; another count does."""
+    m = load_companion().settings.mission
+    mirror = MissionMirror((1, 191), (1, 1), m, lambda items: None, enabled=True)
+    mirror.assume(tuple(MissionItem(k, 0, 16) for k in range(5)))
+    mirror.read_started = 0.0  # a read just started: the next is verify_period_s away
+    t = 0.0
+    ack = mavlink.MAVLink_mission_ack_message(1, 191, mavlink.MAV_MISSION_DENIED, 0)
+
+    def probe(at: float) -> None:
+        out = mirror.poll(at, watching=True)
+        assert [x.get_type() for x in out] == ["MISSION_REQUEST_LIST"], out
+        assert not mirror.busy
+
+    def count(n: int, at: float) -> list:
+        return mirror.handle(mavlink.MAVLink_mission_count_message(1, 191, n, 0), at)
+
+    probe(t)
+    assert mirror.poll(t + 0.5 * m.upload_probe_period_s, watching=True) == []  # not yet
+    assert count(5, t) == [] and not mirror.busy  # nothing changed
+    t += m.upload_probe_period_s
+    probe(t)
+    assert mirror.handle(ack, t) == [] and not mirror.busy  # uploading: wait for its end
+    t += m.upload_probe_period_s
+    probe(t)
+    assert [x.get_type() for x in count(5, t)] == ["MISSION_REQUEST_LIST"]
+    assert mirror.busy  # the read of the edited mission, same count
+    assert t < m.verify_period_s  # sooner than the next watching read
+    mirror.client = None
+    t += m.upload_probe_period_s
+    probe(t)
+    assert [x.get_type() for x in count(6, t)] == ["MISSION_REQUEST_LIST"]  # another count
 
 
 # ----------------------------------------------------------------------- the core, harness

@@ -13,6 +13,7 @@ from usv_companion.config.loader import (
     config_dir,
     load_section,
     load_yaml,
+    require_nonnegative,
     require_positive,
 )
 from usv_companion.config.thrusters import ThrusterConfig, thrusters_from_mapping
@@ -49,6 +50,7 @@ class MissionSettings:
     resume_max_gap_s: float
     verify_period_s: float
     verify_budget_bytes_s: float
+    upload_probe_period_s: float  # 0: off
 
     def validate(self) -> None:
         for k in ("default_speed", "max_speed", "protocol_timeout_s", "mirror_timeout_s",
@@ -63,6 +65,7 @@ class MissionSettings:
             raise ConfigError("far_threshold_m", "must be >= 0")
         if self.protocol_retries < 0:
             raise ConfigError("protocol_retries", "must be >= 0")
+        require_nonnegative("upload_probe_period_s", self.upload_probe_period_s)
 
 
 def message_ids(key: str, names: tuple[str, ...]) -> tuple[int, ...]:

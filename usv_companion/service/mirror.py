@@ -21,7 +21,12 @@ No autopilot mission may be lost or go stale here:
   AP_MAVLINK_MISSION_OPAQUE_ID_ENABLED, which end the read at MISSION_COUNT; MISSION_CURRENT
   has seq, total, state and mode only), and it refuses reads while a ground station
   uploads (MAV_MISSION_DENIED, MissionItemProtocol.cpp), so a read is never half old, half
-  new.
+  new. That refusal is also the cheap signal: between reads, every `upload_probe_period_s`,
+  a lone MISSION_REQUEST_LIST (about 40 bytes with its answer) asks for the count; a
+  DENIED answer means a ground station is uploading, and the mission is read as soon as a
+  probe is answered with a MISSION_COUNT again (the upload over), whatever its count, so an
+  edit is mirrored a probe period after its upload ends instead of up to a read period.
+  ArduPilot keeps no state for a list request (it serves item requests as they come).
 * Missions are compared as the profile's `mission_content` gives them (no `current` flags;
   ArduPilot: home's position left out, it moves with the position estimate until arming).
 * A downloaded mission that cannot be built for a reason that can go away (no local origin
@@ -129,6 +134,9 @@ class MissionMirror:
         self.read_bytes = 0  # bytes of the download under way (or the last one), both ways
         self.read_started = -math.inf  # when it started
         self.watch_pause_s = settings.verify_period_s  # from its start to the next watching read
+        self.probe_sent_at = -math.inf  # the last upload probe (a lone MISSION_REQUEST_LIST)
+        self.probing = False  # its answer is awaited
+        self.upload_seen = False  # a probe was refused: a ground station is uploading
         self._update: Items | None = None
         self._notes: list[tuple[int, str]] = []
 
@@ -230,7 +238,7 @@ class MissionMirror:
     def handle(self, msg: Message, now: float) -> list[Message]:
         """A MISSION_* reply from the autopilot to us."""
         if self.client is None:
-            return []
+            return self._probe_answer(msg, now)
         self.read_bytes += frame_bytes(msg)
         out = self._count(self.client.handle(msg, now))
         self._check_done(now)
@@ -245,6 +253,10 @@ class MissionMirror:
             self._check_done(now)
         if watching and self._watch_due(now):  # an opaque id ends it at MISSION_COUNT
             out += self._download(now, known_id=self.last_id)
+        elif watching and self._probe_due(now):
+            self.probe_sent_at, self.probing = now, True
+            out.append(mavlink.MAVLink_mission_request_list_message(
+                *self.autopilot, mavlink.MAV_MISSION_TYPE_MISSION))
         if self.enabled and self.failed and not self.busy and now >= self.retry_at:
             out += self._download(now)
         if self.found and not self.origin_known:
@@ -272,6 +284,32 @@ class MissionMirror:
         vouched = (self.autopilot_id != NO_PLAN_ID and self.autopilot_id == self.last_id
                    and now - self.current_rx <= CURRENT_FRESH_S)
         return not vouched and now - self.read_started >= self.watch_pause_s
+
+    def _probe_due(self, now: float) -> bool:
+        p = self.m.upload_probe_period_s
+        return (p > 0.0 and self.enabled and not self.busy and self.last is not None
+                and now - self.probe_sent_at >= p)
+
+    def _probe_answer(self, msg: Message, now: float) -> list[Message]:
+        """The answer to an upload probe: DENIED (an upload under way) or MISSION_COUNT."""
+        if not self.probing:
+            return []
+        kind = msg.get_type()
+        if int(getattr(msg, "mission_type", mavlink.MAV_MISSION_TYPE_MISSION)) != \
+                mavlink.MAV_MISSION_TYPE_MISSION:
+            return []
+        if kind == "MISSION_ACK":
+            self.probing = False
+            if int(msg.type) == mavlink.MAV_MISSION_DENIED:
+                self.upload_seen = True
+            return []
+        if kind != "MISSION_COUNT":
+            return []
+        self.probing = False
+        if self.upload_seen or int(msg.count) != self.total_seen:
+            self.upload_seen = False
+            return self._download(now, known_id=self.last_id)
+        return []
 
     def _count(self, msgs: list[Message]) -> list[Message]:
         self.read_bytes += sum(frame_bytes(m) for m in msgs)
