@@ -164,13 +164,10 @@ def test_demo_on_the_firmware_flies_and_is_measured_on_the_truth(demo) -> None:
     assert "failsafe" not in err  # on the autopilot's clock a busy machine trips none
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "not met yet: on the firmware (speed-up 4) the true rms to the reference point is "
-    "0.157 m with the default aitsmc-gentle and 0.166 m with aitsmc (0.054 m to the nearest "
-    "path point): the boat runs ~0.14 m ahead of its reference point; see "
-    "docs/benchmarks.md, 'Why the 5.2 demo tracked 0.18 m'"))
 def test_demo_on_the_firmware_within_the_paper_bound(demo) -> None:
-    """The issue's bound: rms_position_error_after_30s <= 0.10 m on the TRUE position."""
+    """The issue's bound: rms_position_error_after_30s <= 0.10 m on the TRUE position (the
+    default aitsmc-gentle; before its along-track integral 0.157 m: the boat ran 0.14 m
+    ahead of its reference on the EKF's low speed, docs/benchmarks.md)."""
     s, _ = demo
     assert s["rms_position_error_after_30s"] <= 0.10, s
 
