@@ -57,6 +57,9 @@ companion:
                                  # the path | wait for the operator to re-enter the engage mode
     progress_period_s: 2.0       # write the mission progress to state_dir every this many s of path
     resume_max_gap_s: 60.0       # progress saved longer ago than this (or before a reboot) is not resumed
+    join_ramp_s: 5.0             # a path taken on part-way (a restart resumed, an edit joined): its reference
+                                 # starts at the boat's own speed along it and reaches the path's speed
+                                 # in this time [s] (0: at the path's speed at once); docs/design.md
     verify_period_s: 5.0         # engaged on an autopilot mission without mission ids (ArduPilot):
                                  # read it again this often to see edits of the same length
     verify_budget_bytes_s: 1500  # ... but less often if that takes more link than this on average [B/s]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
@@ -47,6 +48,7 @@ class MissionSettings:
     after_restart: str
     progress_period_s: float
     resume_max_gap_s: float
+    join_ramp_s: float  # a path taken on part-way: the reference's speed ramp (retime.py)
     verify_period_s: float
     verify_budget_bytes_s: float
 
@@ -61,6 +63,9 @@ class MissionSettings:
             raise ConfigError("default_speed", "must not exceed max_speed")
         if self.far_threshold_m < 0:
             raise ConfigError("far_threshold_m", "must be >= 0")
+        if not 0 <= self.join_ramp_s < math.inf:  # NaN, inf too
+            raise ConfigError("join_ramp_s", f"must be finite and >= 0 (0: no ramp), "
+                                             f"got {self.join_ramp_s}")
         if self.protocol_retries < 0:
             raise ConfigError("protocol_retries", "must be >= 0")
 

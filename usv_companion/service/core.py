@@ -220,11 +220,11 @@ class CompanionCore:
         """The mission changed under a running session: on along the new path from where
         the boat is, without a gap in control (`Tracker.join`); unusable: the session ends."""
         assert self.sample is not None
-        st = self.sample.state
         try:
             t, off = self.tracker.join(
                 lambda a: self.book.build(self.mission, a, self.mission_source),
-                self.book.key(), (st.x, st.y), self.sample.t, self.s.mission.far_threshold_m)
+                self.book.key(), self.sample, self.s.mission.far_threshold_m,
+                self.s.mission.join_ramp_s)
         except MissionRejected:
             return self._end_session("new mission")
         self.state.fire(Event.JOIN)
@@ -410,8 +410,9 @@ class CompanionCore:
         self.retune.adopt_default_controller(self._profile().default_controller(),
                                              self._profile().label)
         self.state.fire(Event.ENGAGE)
-        self.tracker.start(traj, self.book.key(), start, self.sample.t, t_start,
-                           resume is not None, self._profile().effect)
+        self.tracker.start(traj, self.book.key(), start, self.sample, t_start,
+                           resume is not None, self._profile().effect,
+                           self.s.mission.join_ramp_s)
         self._write_progress(active=True)
         if resume is not None:
             return self._note(INFO, f"resumed at {t_start:.0f} s of {traj.duration:.0f} s path")

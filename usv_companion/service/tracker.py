@@ -4,7 +4,9 @@
 sample (guidance + controller + allocation, `usv_companion.pipeline`, then the bumpless
 blend of `retune.py`), the metrics, the latest tick record and output, the controller
 telemetry and the status line's numbers. `start()` begins a session's path, `join()`
-switches it to an edited mission's path without a gap; `restart()`
+switches it to an edited mission's path without a gap; a path taken on part-way (a
+restart resumed, an edit joined) runs on a ramped clock from the boat's own speed along it
+(`trajectory/retime.py`, one implementation for both); `restart()`
 is what engaging and leaving a failsafe share (the controller from s = 0, the effect check
 afresh). It sends nothing itself: `CompanionCore` commands the thrust it computes.
 """
@@ -22,13 +24,14 @@ from usv_companion.config.companion import CompanionConfig, CompanionSettings
 from usv_companion.config.control import ControlConfig
 from usv_companion.core.xp import FLOAT
 from usv_companion.metrics import MetricsAccumulator
-from usv_companion.pipeline import ControlPipeline, TickOutput
+from usv_companion.pipeline import BoatState, ControlPipeline, TickOutput
 from usv_companion.service.logs import tick_row
 from usv_companion.service.resume import MissionKey, join_path
 from usv_companion.service.retune import BumplessBlend
 from usv_companion.service.state_input import StateSample
 from usv_companion.trajectory.base import TrajectoryPoint
 from usv_companion.trajectory.from_mission import MissionTrajectory
+from usv_companion.trajectory.retime import PathClock, along_path_fraction
 
 Message = mavlink.MAVLink_message
 MS_PER_S = 1000.0
@@ -78,7 +81,7 @@ class Tracker:
         self.trajectory: MissionTrajectory | None = None
         self.key: MissionKey = (0, "")  # the mission the session flies (its progress file)
         self.start_xy: tuple[float, float] = (0.0, 0.0)  # where its path was built from
-        self.t0 = 0.0  # the autopilot's time at path time 0
+        self.clock = PathClock(0.0, 0.0)  # path time from the autopilot's time
         self.t_traj = 0.0
         self.last_tick_t: float | None = None
         self.reached_upto = -1.0
@@ -99,26 +102,42 @@ class Tracker:
             self.blend.pending = True
 
     def start(self, traj: MissionTrajectory, key: MissionKey, start_xy: tuple[float, float],
-              sample_t: float, t_start: float, resumed: bool, effect: EffectCheck) -> None:
-        """A session's path from path time `t_start` (0, or where a restart resumes)."""
+              sample: StateSample, t_start: float, resumed: bool, effect: EffectCheck,
+              ramp_s: float) -> None:
+        """A session's path from path time `t_start` (0, or where a restart resumes: on
+        the clock ramped over `ramp_s` from the boat's speed along the path)."""
         self.trajectory = traj
         self.key, self.start_xy = key, start_xy
-        self.t0 = sample_t - t_start
+        self.clock = self._clock(traj, sample, t_start, ramp_s if resumed else 0.0)
         self.t_traj = t_start
         self.reached_upto = t_start if resumed else -1.0
         self.metrics = MetricsAccumulator(FLOAT, track_overshoot=False, track_position=True,
                                           thrusters=self.cfg.thrusters, pwm_rounded=True)
-        self.restart(sample_t, effect)
+        self.restart(sample.t, effect)
 
     def join(self, build: Callable[[tuple[float, float]], MissionTrajectory], key: MissionKey,
-             xy: tuple[float, float], sample_t: float, far_m: float) -> tuple[float, float]:
+             sample: StateSample, far_m: float, ramp_s: float) -> tuple[float, float]:
         """The session's mission changed: go on along its new path at the point nearest the
-        boat at `xy` (`resume.join_path`), the controller's states kept (no gap in control).
-        (path time, distance off); MissionRejected from `build` if it cannot be flown."""
-        traj, start, t, off = join_path(build, self.start_xy, xy, self.t_traj, far_m)
+        boat (`resume.join_path`), on the clock ramped over `ramp_s` from the boat's speed
+        along it, the controller's states kept (no gap in control). (path time, distance
+        off); MissionRejected from `build` if it cannot be flown."""
+        st = sample.state
+        traj, start, t, off = join_path(build, self.start_xy, (st.x, st.y), self.t_traj, far_m)
         self.trajectory, self.key, self.start_xy = traj, key, start
-        self.t0, self.t_traj, self.reached_upto = sample_t - t, t, t
+        self.clock = self._clock(traj, sample, t, ramp_s)
+        self.t_traj, self.reached_upto = t, t
         return t, off
+
+    @staticmethod
+    def _clock(traj: MissionTrajectory, sample: StateSample, t: float,
+               ramp_s: float) -> PathClock:
+        """The path's clock from path time `t` at the sample's time, ramped over `ramp_s`
+        from the boat's speed along the path there (0: the plain clock)."""
+        if ramp_s <= 0.0:
+            return PathClock(sample.t, t)
+        st: BoatState = sample.state
+        sigma_0 = along_path_fraction(traj.sample(t), st.psi, st.u, st.v)
+        return PathClock(sample.t, t, sigma_0, ramp_s)
 
     def restart(self, sample_t: float, effect: EffectCheck) -> None:
         """The controller from s = 0 and the effect check afresh (engaging, failsafe end)."""
@@ -143,10 +162,11 @@ class Tracker:
         if dt <= 0.0:
             return None
         self.last_tick_t = sample.t
-        t = sample.t - self.t0
+        heading = math.cos(self.last_out.e_psi) if self.last_out is not None else 0.0
+        t = self.clock.step(sample.t, heading)
         if t > traj.duration:
             return Step(t, done=True)
-        p = traj.sample(t)
+        p = self.clock.point(traj, t)
         o = self.pipeline.step_trajectory(dt, p, st)
         o = self.blend.apply(o, self.last_out, sample.t, s.param_blend_s)
         self.last_out = o
