@@ -339,9 +339,7 @@ async def _restart(tmp: Path) -> None:
           f"{off(at(t_restart)):.2f} m at the new start, {off0:.2f} m when it resumed, "
           f"at most {worst:.2f} m in the {WATCH_S:g} s after")
     assert before < OFF_PATH_GAIN_M, "the path rebuilt here is not the one flown"
-    if worst > off0 + OFF_PATH_GAIN_M:
-        # issue 16's bound is not met yet on the firmware (0.26 -> 0.90 m seen): the
-        # resume point is right (checked above), the transient after it is not; reported
-        # as an expected failure with its numbers, not hidden
-        pytest.xfail(f"not met yet: {off0:.2f} m off when it resumed, {worst:.2f} m at "
-                     f"most after ({resumed})")
+    # the transient after the resume (docs/design.md "Taking a path on part-way")
+    assert worst <= off0 + OFF_PATH_GAIN_M, (
+        f"{off0:.2f} m off when it resumed, {worst:.2f} m at most in the {WATCH_S:g} s "
+        f"after: more than {OFF_PATH_GAIN_M} m further off ({resumed})")

@@ -24,6 +24,7 @@ from companion_harness import Harness, demo_items
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_support import VEHICLE, straight_mission
 from test_mirror import ARDUPILOT, engage_mode_params
+from test_mirror_ardupilot import HIGH, SWITCH, ArduPilotStore, arm_manual
 
 from sim_bridge.vehicle.harness import SimProcess
 from usv_companion.autopilots import make_profile
@@ -375,3 +376,53 @@ def test_a_kept_mission_of_another_id_is_not_resumed_on(tmp_path):
     assert h.core.restart.kept_mission() is None
     h.run(5.0)
     assert h.core.engaged and any(e.startswith("resumed at") for e in h.core.events)
+
+
+# ------------------------------------------------ the transient after a resume (issue 16)
+DRIFT_S = 4.0  # the companion away: 3 s as on the firmware test, plus its start-up
+WATCH_AFTER_S = 20.0  # simulated seconds watched after the resume, as on the firmware
+
+
+def drifted_restart(tmp_path: Path) -> tuple[Harness, MissionTrajectory]:
+    """ArduPilot's rules (LOCAL_POSITION_NED + ATTITUDE at 40 Hz, aitsmc-gentle), the 5.2
+    demo mission in its disturbances; the companion dies 45 s into it, the thrusters go
+    neutral, the boat drifts DRIFT_S, a new process on the same state folder comes up."""
+    h = Harness(preset="paper-5.2", autopilot="ardupilot", output="auto",
+                state_dir=str(tmp_path))
+    h.state_kind, h.state_rate_hz, h.feedback_rate_hz = "local_position", 40.0, 10.0
+    h.rc_extra = {SWITCH: HIGH}
+    h.vehicle_missions = ArduPilotStore()
+    h.run(1.0)
+    assert h.upload_to_vehicle(h.core.profile.mission_for_upload(demo_items())) == 0
+    h.run(3.0)
+    arm_manual(h)
+    traj = h.core.trajectory
+    h.run(KILL_AT_S)
+    restart(h, DRIFT_S)
+    return h, traj
+
+
+def test_a_boat_taken_on_after_drifting_gets_no_more_than_half_a_metre_further_off(tmp_path):
+    """Seconds without thrust leave the boat slow and weathervaned, pointing more than
+    90 deg away from its desired heading. Taken on at the nearest path point, it must not
+    run off: at most 0.5 m further off the path than when it resumed (issue 16). On the
+    plain clock the reference ran away at the path's speed, eq (46) asked u_max and the
+    boat went 1.5 m further off along its wrong heading (docs/design.md "Taking a path on
+    part-way")."""
+    h, traj = drifted_restart(tmp_path)
+    for _ in range(500):
+        h.step()
+        if h.core.engaged:
+            break
+    assert any(e.startswith("resumed at") for e in h.core.events), list(h.core.events)[-3:]
+    t_resumed, off0 = h.now, off_path(traj, (h.plant.z[0], h.plant.z[1]))
+    h.step()  # the first tick's heading error
+    assert math.cos(h.core.last_out.e_psi) < 0.0, h.core.last_out  # the case in point
+    worst = off0
+    while h.now < t_resumed + WATCH_AFTER_S:
+        h.run(0.1)
+        worst = max(worst, off_path(traj, (h.plant.z[0], h.plant.z[1])))
+    assert worst <= off0 + OFF_PATH_GAIN_M, (
+        f"{off0:.2f} m off when it resumed, {worst:.2f} m at most in the "
+        f"{WATCH_AFTER_S:g} s after")
+    assert h.core.engaged and h.core.tracker.clock.sigma == 1.0  # at the path's speed
