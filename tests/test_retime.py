@@ -1,6 +1,6 @@
 """The clock of a path taken on part-way (`trajectory/retime.py`, issue 16): it starts at
-the boat's speed along the path, holds while the boat heads away, ramps to the path's
-speed, and loses no path; `mission.join_ramp_s` is validated."""
+the boat's speed along the path, nearly stops while the boat heads away, ramps to the
+path's speed, and loses no path; `mission.join_ramp_s` is validated."""
 
 from __future__ import annotations
 
@@ -32,24 +32,29 @@ def test_the_start_fraction_is_the_boats_velocity_along_the_path():
     assert along_path_fraction(EAST, east, 0.25, 0.0) == pytest.approx(0.5)
     assert along_path_fraction(EAST, 0.0, 0.0, 0.25) == pytest.approx(0.5)  # sway east
     assert along_path_fraction(EAST, east, 2.0, 0.0) == 1.0  # faster than the path
-    assert along_path_fraction(EAST, -east, 0.3, 0.0) == MIN_FRACTION  # going back
-    assert along_path_fraction(EAST, 0.0, 0.4, 0.0) == MIN_FRACTION  # across it
+    assert along_path_fraction(EAST, -east, 0.3, 0.0) == 0.0  # going back
+    assert along_path_fraction(EAST, 0.0, 0.4, 0.0) == 0.0  # across it
 
 
 def test_the_clock_holds_while_the_boat_heads_away_then_ramps_to_the_paths_speed():
     c = PathClock(10.0, 40.0, sigma_0=0.2, ramp_s=4.0)
     dt = 0.01
     t = 10.0
-    for _ in range(300):  # 3 s heading away: the reference crawls at 20 % of the path
+    for _ in range(300):  # 3 s heading away: the reference crawls, the ramp waits
         t += dt
         c.step(t, math.cos(2.5))
-    assert c.sigma == pytest.approx(0.2) and c.tau == pytest.approx(40.0 + 0.2 * 3.0)
+    assert c.sigma == pytest.approx(0.2) and c.w == MIN_FRACTION
+    assert c.tau == pytest.approx(40.0 + MIN_FRACTION * 3.0)
     tau_turned = c.tau
     for _ in range(400):  # heading along it: 0.2 -> 1 in 4 s
         t += dt
         c.step(t, 1.0)
     assert c.sigma == pytest.approx(1.0)
-    assert c.tau == pytest.approx(tau_turned + 4.0 * 0.6, abs=1e-6)  # the mean of the ramp
+    assert c.tau == pytest.approx(tau_turned + 4.0 * 0.6, abs=0.01)  # the ramp's mean
+    half = PathClock(0.0, 0.0, sigma_0=0.5, ramp_s=4.0)
+    half.step(1.0, math.cos(math.pi / 3))  # 60 deg off: half the pace, half the speed
+    assert half.sigma == pytest.approx(0.5 + 0.5 * 0.5 / 4.0)
+    assert half.w == pytest.approx(0.5 * half.sigma)
     tau = c.tau
     c.step(t + 2.0, 0.0)  # after the ramp: the plain clock, whatever the heading
     assert c.tau == pytest.approx(tau + 2.0)
@@ -59,7 +64,7 @@ def test_the_reference_velocity_is_scaled_and_its_acceleration_has_the_ramps_ter
     c = PathClock(0.0, 10.0, sigma_0=0.5, ramp_s=5.0)
     tau = c.step(1.0, 1.0)
     p, q = Line().sample(tau), c.point(Line(), tau)
-    s, sd = c.sigma, c.sigma_dot
+    s, sd = c.w, c.w_dot
     assert sd == pytest.approx(0.1) and s == pytest.approx(0.6)
     assert (q.x, q.y) == (p.x, p.y)
     assert (q.xdot, q.ydot) == pytest.approx((s * p.xdot, s * p.ydot))
