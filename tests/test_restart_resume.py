@@ -383,12 +383,18 @@ DRIFT_S = 4.0  # the companion away: 3 s as on the firmware test, plus its start
 WATCH_AFTER_S = 20.0  # simulated seconds watched after the resume, as on the firmware
 
 
-def drifted_restart(tmp_path: Path) -> tuple[Harness, MissionTrajectory]:
+def drifted_restart(tmp_path: Path, seed: int = 0, down_s: float = DRIFT_S,
+                    join_ramp_s: float | None = None) -> tuple[Harness, MissionTrajectory]:
     """ArduPilot's rules (LOCAL_POSITION_NED + ATTITUDE at 40 Hz, aitsmc-gentle), the 5.2
-    demo mission in its disturbances; the companion dies 45 s into it, the thrusters go
-    neutral, the boat drifts DRIFT_S, a new process on the same state folder comes up."""
-    h = Harness(preset="paper-5.2", autopilot="ardupilot", output="auto",
+    demo mission in its disturbances (`seed`); the companion dies 45 s into it, the
+    thrusters go neutral, the boat drifts `down_s`, a new process on the same state folder
+    comes up (`join_ramp_s`: instead of the shipped one; bench/restart_transient.py)."""
+    h = Harness(seed=seed, preset="paper-5.2", autopilot="ardupilot", output="auto",
                 state_dir=str(tmp_path))
+    if join_ramp_s is not None:
+        m = replace(h.cfg.settings.mission, join_ramp_s=join_ramp_s)
+        h.cfg = replace(h.cfg, settings=replace(h.cfg.settings, mission=m))
+        h.core = CompanionCore(h.cfg, h.now)
     h.state_kind, h.state_rate_hz, h.feedback_rate_hz = "local_position", 40.0, 10.0
     h.rc_extra = {SWITCH: HIGH}
     h.vehicle_missions = ArduPilotStore()
@@ -398,7 +404,7 @@ def drifted_restart(tmp_path: Path) -> tuple[Harness, MissionTrajectory]:
     arm_manual(h)
     traj = h.core.trajectory
     h.run(KILL_AT_S)
-    restart(h, DRIFT_S)
+    restart(h, down_s)
     return h, traj
 
 
