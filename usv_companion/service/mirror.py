@@ -286,9 +286,11 @@ class MissionMirror:
         return not vouched and now - self.read_started >= self.watch_pause_s
 
     def _probe_due(self, now: float) -> bool:
+        """Only where the mission has no id: with one, a watching read ends at its
+        MISSION_COUNT and costs what a probe does."""
         p = self.m.upload_probe_period_s
         return (p > 0.0 and self.enabled and not self.busy and self.last is not None
-                and now - self.probe_sent_at >= p)
+                and self.last_id == NO_PLAN_ID and now - self.probe_sent_at >= p)
 
     def _probe_answer(self, msg: Message, now: float) -> list[Message]:
         """The answer to an upload probe: DENIED (an upload under way) or MISSION_COUNT."""
