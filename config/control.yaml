@@ -101,8 +101,12 @@ controller:
     beta_noise: 0.09
     T_e: 0.0
     T_f: 0.03
-    noise_gain: 7.0       # layers widen to sqrt(phi^2 + (c sigma_s)^2) (aitsmc-smooth: 3):
-                          # a limit cycle that a late estimate starts widens them too
+    noise_gain: 11.0      # layers widen to sqrt(phi^2 + (c sigma_s)^2) (aitsmc-smooth: 3):
+                          # a limit cycle that a late estimate starts widens them too. 11
+                          # (was 7): on the firmware c = 7 put a PWM at an end 7.9 % of the
+                          # time (field thrusters, seeds 0-9); headless field on the same
+                          # seeds: c 7 / 11 -> end 6.1 / 2.6 %, change 62 / 46 us, rms 0.073
+                          # / 0.080 m (docs/benchmarks.md, "A gentler default")
     T_noise: 1.0
     thrust_rate: 0.0      # largest change of a thruster's commanded thrust [N/s] (0: none)
     # Eq (46)'s along-track loop, its own (usv_companion/guidance/tracking.py,

@@ -58,10 +58,12 @@ presets:
                                  # attitude of the same time_boot_ms (measured: 100 %)
       loop_rate_hz: 50.0         # measured: intervals 20-20-20-40 ms (median 20, jitter
                                  # 8.7 ms, max 40): 4 sends on 5 ticks of the 50 Hz loop
-      latency_s: 0.02            # the answer's way back, not measured here: the stream leaves
-                                 # on a loop tick and an RC override sent in reply reaches
-                                 # the outputs on the next one (one 50 Hz period); on the
-                                 # firmware's loopback the message itself arrives at once
+      latency_s: 0.045           # measured: the thrust reaches the physics 45 ms after the
+                                 # sample it answers (bench/firmware_tracking.py, thrust_lag_ms,
+                                 # every run; 25 ms at SCHED_LOOP_RATE 200): the stream leaves
+                                 # on a loop tick, the RC override sent in reply reaches the
+                                 # outputs on a later one (was 0.02, one 50 Hz period, a guess);
+                                 # on the 100 Hz tick grid: 4 ticks
       position:                  # north and east, each [m]
         sigma: 0.016             # measured rms per axis 0.013-0.018 m (of it a bias over a
                                  # run of -0.012..-0.015 m north, +0.008 m east: the EKF's
