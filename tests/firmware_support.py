@@ -69,6 +69,14 @@ PHYSICS_START_S = 30.0
 HEARTBEAT_S = 60.0  # wall seconds for the first HEARTBEAT (a loaded machine boots slowly)
 ORIGIN_S = 180.0  # wall seconds for the estimator's origin (15-20 s of firmware time)
 SHIPPED_PARM = "autopilots/ardupilot-rover.parm"
+FIRMWARE_BINARY = os.environ.get(ENV_BINARY, "")
+"""The path $USV_ARDUROVER names ("" when unset)."""
+requires_firmware = pytest.mark.skipif(
+    not (FIRMWARE_BINARY and Path(FIRMWARE_BINARY).is_file()),
+    reason=f"no ArduPilot Rover SITL binary: set {ENV_BINARY}=path/to/ardurover "
+           "(.ci/run does when ../shared/ardupilot/ardurover exists)")
+"""The mark of a module (or test) that runs the real firmware: skipped, with the reason,
+when $USV_ARDUROVER names no file."""
 
 
 @pytest.fixture(scope="session")

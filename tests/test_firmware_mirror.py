@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from firmware_support import FIRMWARE_BINARY, requires_firmware
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_restart_resume import companion_config
 
@@ -44,7 +45,6 @@ from usv_companion.mavlink.codec import Decoder
 from usv_companion.mavlink.link import LinkUrl
 from usv_companion.mavlink.mission_files import read_wpl
 from usv_companion.service.firmware import (
-    ENV_BINARY,
     LOOPBACK,
     FirmwareLauncher,
     FirmwareOptions,
@@ -59,11 +59,8 @@ from usv_companion.service.sitl_firmware import read_truth
 from usv_companion.trajectory.from_mission import mission_to_trajectory, to_global_items
 from usv_companion.trajectory.geodesy import geodetic_to_ned
 
-BINARY = os.environ.get(ENV_BINARY, "")
-pytestmark = pytest.mark.skipif(
-    not (BINARY and Path(BINARY).is_file()),
-    reason=f"no ArduPilot Rover SITL binary: set {ENV_BINARY}=path/to/ardurover "
-           "(.ci/run does when ../shared/ardupilot/ardurover exists)")
+BINARY = FIRMWARE_BINARY
+pytestmark = requires_firmware
 SPEEDUP = 4.0
 RESTART_SPEEDUP = 1.0  # the restart at real time: the new process's start-up (seconds of
 # the wall clock) is part of the time the boat drifts, as on a boat

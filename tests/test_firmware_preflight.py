@@ -10,17 +10,15 @@ reads parameters and RC state only, nothing moves."""
 from __future__ import annotations
 
 import asyncio
-import os
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-import pytest
+from firmware_support import FIRMWARE_BINARY, requires_firmware
 
 from usv_companion.config.loader import config_dir
 from usv_companion.service.firmware import (
-    ENV_BINARY,
     LOOPBACK,
     SitlRadio,
     claim_instance,
@@ -28,11 +26,8 @@ from usv_companion.service.firmware import (
     stop_process,
 )
 
-BINARY = os.environ.get(ENV_BINARY, "")
-pytestmark = pytest.mark.skipif(
-    not (BINARY and Path(BINARY).is_file()),
-    reason=f"no ArduPilot Rover SITL binary: set {ENV_BINARY}=path/to/ardurover "
-           "(.ci/run does when ../shared/ardupilot/ardurover exists)")
+BINARY = FIRMWARE_BINARY
+pytestmark = requires_firmware
 SWITCH, LOW, HIGH = 7, 1000, 1900
 PREFLIGHT_TIMEOUT_S = 60  # the firmware boots in a few seconds; preflight waits this long
 SKID_DEFAULTS = ("rover.parm", "motorboat.parm", "rover-skid.parm")
