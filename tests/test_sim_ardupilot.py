@@ -595,13 +595,37 @@ def test_bad_params_file_exits_2_naming_the_line(tmp_path: Path) -> None:
 LONG_GAP_MS = 40  # 40 Hz state on the 50 Hz loop: gaps 20, 20, 20, 40 ms, repeating
 
 
+def engage_lockstep(comp: MavPeer) -> int:
+    """Send the first override and a stamped request in ONE datagram (handled in one go, no
+    physics step between them); returns the request's time_boot_ms. Every state message
+    stamped up to then left while the simulator free-ran; the first one after it is the
+    first the simulator waits at."""
+    v = [IGN] * 8
+    v[0] = v[2] = TRIM
+    msgs = [comp.mav.rc_channels_override_encode(1, 1, *v),
+            comp.mav.command_long_encode(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                         mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                                         0, 0, 0, 0, 0, 0)]
+    data = b""
+    for m in msgs:
+        data += m.pack(comp.mav)
+        comp.mav.seq = (comp.mav.seq + 1) % 256
+    comp.conn.write(data)
+    return int(comp.wait("ATTITUDE_QUATERNION", timeout=5.0).time_boot_ms)
+
+
 def test_lockstep_steps_between_state_messages_and_is_deterministic(tmp_path: Path) -> None:
     """Lockstep with 40 Hz state: after each LOCAL_POSITION_NED the simulator waits for the
     override, then runs the physics steps up to the next one; two runs are identical.
-    The test's companion answers every state message from the first one it hears (so the
-    simulator never free-runs once it commands), arms at a state message T0 on the same
-    phase of the 40 Hz pattern in both runs (the first after a 40 ms gap), and drives a
-    schedule in time since T0."""
+    Until its first thruster command the simulator free-runs on the wall clock, so the
+    test's companion sends one override, learns the simulation time by which that override
+    was handled (a stamped request in the same datagram), and from the first state message
+    after that time W (the first one the simulator waits at) answers every state message
+    exactly once:
+    no override is ever in flight for a state it was not meant for, however late the test
+    process runs. It arms at a state message T0 >= W on the same phase of the 40 Hz
+    pattern in both runs (the first after a 40 ms gap) and drives a schedule in time since
+    T0; before T0 the boat lies disarmed in calm water, so where T0 falls does not matter."""
     from sim_bridge.vehicle.harness import sim_config
 
     cfg = sim_config(tmp_path, lockstep__step_timeout_s=30.0, lockstep__idle_after_s=30.0)
@@ -624,6 +648,8 @@ def test_lockstep_steps_between_state_messages_and_is_deterministic(tmp_path: Pa
         try:
             with sim:
                 comp = companion(sim)
+                peer.wait("LOCAL_POSITION_NED")
+                engaged_ms = engage_lockstep(comp)
                 t0: int | None = None
                 prev, gap = -1, 0
                 deadline = time.monotonic() + 60.0
@@ -641,7 +667,9 @@ def test_lockstep_steps_between_state_messages_and_is_deterministic(tmp_path: Pa
                     if latest is None:
                         continue
                     t = latest.time_boot_ms
-                    if t0 is None and t > LONG_GAP_MS and gap == LONG_GAP_MS:
+                    if t <= engaged_ms:
+                        continue  # sent while free-running: the simulator does not wait here
+                    if t0 is None and gap == LONG_GAP_MS:
                         t0 = t  # arm here: handled before this state's answer
                         comp.mav.command_long_send(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0)
                     if t0 is not None and t - t0 >= t_end:
