@@ -39,6 +39,8 @@ import asyncio
 import contextlib
 import os
 import shutil
+import signal
+import subprocess
 import sys
 import tempfile
 from collections.abc import AsyncIterator
@@ -77,6 +79,26 @@ requires_firmware = pytest.mark.skipif(
            "(.ci/run does when ../shared/ardupilot/ardurover exists)")
 """The mark of a module (or test) that runs the real firmware: skipped, with the reason,
 when $USV_ARDUROVER names no file."""
+
+
+def run_session(cmd: list[str], timeout: float) -> subprocess.CompletedProcess:
+    """`subprocess.run(cmd, capture_output=True, text=True)` in a new session: past
+    `timeout`, the whole session (the command and the firmware and physics it started) is
+    killed, not only the command, so nothing keeps loading the machine; then the
+    TimeoutExpired is raised as subprocess.run would."""
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    try:
+        out, err = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)
+        p.communicate()
+        raise
+    finally:
+        with contextlib.suppress(ProcessLookupError):  # anything it left behind
+            os.killpg(p.pid, signal.SIGKILL)
+    return subprocess.CompletedProcess(cmd, p.returncode, out, err)
 
 
 @pytest.fixture(scope="session")

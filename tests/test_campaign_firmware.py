@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from firmware_support import firmware_binary  # noqa: F401 - the fixture
+from firmware_support import firmware_binary, run_session  # noqa: F401 - the fixture
 
 from usv_companion.config.loader import config_dir
 
@@ -30,7 +30,7 @@ def test_two_seeds_on_the_firmware_give_the_campaign_tables(firmware_binary, tmp
            str(firmware_binary), "--controllers", "aitsmc", "--seeds", "2", "--seed-base", "3",
            "--workers", "1", "--speedup", "10", "--fidelity", "field", "--mission",
            str(_short_mission(tmp_path)), "--out", str(out), "--keep-truth", str(truth)]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=WALL_BOUND_S)
+    r = run_session(cmd, WALL_BOUND_S)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     assert "failed:" not in r.stdout
     assert "pwm_end_fraction" in r.stdout and "pwm_change_per_100ms_us" in r.stdout

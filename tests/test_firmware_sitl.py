@@ -18,13 +18,14 @@ import sys
 from pathlib import Path
 
 import pytest
-from firmware_support import VEHICLE, firmware_rig
+from firmware_support import VEHICLE, firmware_rig, run_session
 
 from usv_companion.config.loader import config_dir
 from usv_companion.service.firmware import ENV_BINARY, FirmwareLauncher
 
 SPEEDUP = 4.0
-DEMO_WALL_LIMIT_S = 600.0  # 206 s of path plus boot at SPEEDUP, with room for a busy machine
+DEMO_WALL_LIMIT_S = 900.0  # 206 s of path plus boot at SPEEDUP; a ceiling against a hang
+# only: a saturated machine (load 6 on 2 cores) ran the firmware at ~0.4x, over 600 s
 UPLOAD_WALL_LIMIT_S = 120.0
 MISSIONS = ("missions/paper-5.2.waypoints", "missions/paper-5.2.plan")
 
@@ -142,10 +143,9 @@ def test_uploaded_global_items_reach_the_firmware_exactly(firmware_binary: Path)
 @pytest.fixture(scope="module")
 def demo(firmware_binary: Path) -> tuple[dict, str]:
     """`usv-companion --sitl --firmware BIN --speedup 4 --json`: the summary and stderr."""
-    r = subprocess.run(
+    r = run_session(
         [*companion_cmd(), "--sitl", "--firmware", str(firmware_binary), "--speedup",
-         str(SPEEDUP), "--json", "--quiet"],
-        capture_output=True, text=True, timeout=DEMO_WALL_LIMIT_S)
+         str(SPEEDUP), "--json", "--quiet"], DEMO_WALL_LIMIT_S)
     assert r.returncode == 0, r.stderr[-3000:]
     return json.loads(r.stdout), r.stderr
 
