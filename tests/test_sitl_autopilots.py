@@ -78,9 +78,9 @@ def test_realtime_state_at_the_autopilots_rate_and_tracking(autopilot):
         async with Sitl(_sim_args(autopilot, PARAMS[autopilot]), timing="realtime") as s:
             await _engage(s, straight_mission(length_m=20.0, speed=0.5))
             await s.until(lambda: s.core.engaged, 10.0, "engaged")
-            n0, t0 = len(s.samples), time.monotonic()
-            await asyncio.sleep(8.0)
-            rate = (len(s.samples) - n0) / (time.monotonic() - t0)
+            n0, t0 = len(s.samples), s.core.sample.t  # counted on the autopilot's clock:
+            await asyncio.sleep(8.0)  # a loaded machine slows both, not their ratio
+            rate = (len(s.samples) - n0) / (s.core.sample.t - t0)
             assert 0.8 * STATE_HZ[autopilot] <= rate <= 1.1 * STATE_HZ[autopilot], rate
             assert s.core.engaged and s.core.effect_fault is None
             assert s.core.last_position_error < 0.3
