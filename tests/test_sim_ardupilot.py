@@ -203,6 +203,24 @@ def sim_time_s(peer: MavPeer, seen: list[Any] | None = None) -> float:
     raise AssertionError("no ATTITUDE_QUATERNION for the request within 5 s")
 
 
+def sim_time_before(peer: MavPeer, text: str, timeout: float = 5.0) -> float:
+    """The simulator's clock no later than when it sent STATUSTEXT `text`: the newest
+    time_boot_ms received before it (failsafe delays timed on the autopilot's clock: a
+    simulator catching up after a stall of this machine runs faster than the wall)."""
+    last = None
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = peer.recv(0.05)
+        if m is None:
+            continue
+        if m.get_type() == "STATUSTEXT" and m.text == text:
+            assert last is not None, f"no stamped message before {text!r}"
+            return last
+        if getattr(m, "time_boot_ms", None) is not None:
+            last = m.time_boot_ms / 1000.0
+    raise AssertionError(f"no STATUSTEXT {text!r} within {timeout} s")
+
+
 SERVO_REPORT_S = 0.1  # SERVO_OUTPUT_RAW at SR2_RC_CHAN 10 Hz
 RADIO_READ_S = 0.02  # Rover's read_radio at 50 Hz, where an override expires
 
@@ -348,9 +366,9 @@ def test_radio_failsafe_when_overrides_stop_without_a_receiver(
         try:
             assert gcs.command(ARM, 1).result == ACCEPTED
             assert drive_until(gcs, comp, (1700, 1300), (1700, 1300))
-            t0 = time.monotonic()  # overrides stop: no valid RC frame any more
-            gcs.wait("STATUSTEXT", lambda m: m.text == "Radio Failsafe", timeout=5.0)
-            assert time.monotonic() - t0 > 1.0 + 1.5 - 0.5  # RC_FS_TIMEOUT + FS_TIMEOUT
+            t_silent = sim_time_s(gcs)  # overrides stop: no valid RC frame any more
+            t_fs = sim_time_before(gcs, "Radio Failsafe")
+            assert t_fs - t_silent > (1.0 + 1.5) * 0.8  # RC_FS_TIMEOUT + FS_TIMEOUT
             gcs.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and m.custom_mode == HOLD)
         finally:
             comp.close()
@@ -550,9 +568,9 @@ def test_gcs_failsafe_takes_fs_action(tmp_path: Path, gcs: MavPeer) -> None:
         try:
             arm_manual(comp)
             assert drive_until(gcs, comp, (1700, 1300), (1700, 1300))
-            t0 = time.monotonic()  # the companion goes silent
-            gcs.wait("STATUSTEXT", lambda m: m.text == "GCS Failsafe", timeout=5.0)
-            assert time.monotonic() - t0 > (2.0 + 1.5) / 4 * 0.8  # FS_GCS_TIMEOUT + FS_TIMEOUT
+            t_silent = sim_time_s(gcs)  # the companion goes silent (the gcs is not sysid 1)
+            t_fs = sim_time_before(gcs, "GCS Failsafe")
+            assert t_fs - t_silent > (2.0 + 1.5) * 0.8  # FS_GCS_TIMEOUT + FS_TIMEOUT
             gcs.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and m.custom_mode == HOLD)
             assert servos(gcs) == (TRIM, TRIM)
         finally:
