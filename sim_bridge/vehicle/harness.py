@@ -27,7 +27,7 @@ os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil picks the v2 dial
 from pymavlink import mavutil  # noqa: E402
 
 DIALECT = "ardupilotmega"
-START_TIMEOUT_S = 15.0
+START_TIMEOUT_S = 60.0  # a ceiling against a hang: at load 7 on 2 cores a start took over 15 s
 STOP_TIMEOUT_S = 5.0
 LISTEN_RE = re.compile(r"listening on udp (?P<host>[^\s:]+):(?P<port>\d+)")
 GCS_IDS = (255, 190)  # MAVLink GCS convention: sysid 255, MAV_COMP_ID_MISSIONPLANNER
