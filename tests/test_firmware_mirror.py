@@ -31,7 +31,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pytest
 import yaml
 from firmware_support import FIRMWARE_BINARY, requires_firmware
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -73,6 +72,7 @@ STEADY_S = 120.0  # firmware seconds engaged with nothing changing
 KILL_AT_S = 45.0  # firmware seconds after engaging (as in the issue's report)
 DOWN_S = 3.0  # firmware seconds the companion is away
 WATCH_S = 20.0  # firmware seconds watched after the restart
+RESTART_GCS_TIMEOUT_S = 15.0  # FS_GCS_TIMEOUT for the restart (ArduPilot's default: 5 s)
 BOOT_S = 120.0  # wall bound of boot, EKF origin, upload, arming
 STEP_S = 0.05
 TAIL_BYTES = 4096
@@ -94,9 +94,11 @@ class Rig:
     """ardurover (JSON physics, shipped .parm, radio RC7 high) + `usv-sim physics` with a
     truth log + a ground station on SERIAL1; the companion's UDP port for SERIAL0."""
 
-    def __init__(self, tmp: Path, speedup: float = SPEEDUP) -> None:
+    def __init__(self, tmp: Path, speedup: float = SPEEDUP,
+                 params: dict[str, float] | None = None) -> None:
         self.tmp = tmp
         self.speedup = speedup
+        self.params = params or {}
         self.truth = tmp / "truth.csv"
         self.companion_port = free_udp_port()
         self.claim = claim_instance()
@@ -117,7 +119,8 @@ class Rig:
         self._drain = asyncio.ensure_future(self.physics.stdout.read())
         opt = FirmwareOptions(Path(BINARY), serial0=self.companion_port, serial1=gcs[1],
                               speedup=self.speedup,
-                              params=(config_dir() / "autopilots" / "ardupilot-rover.parm",))
+                              params=(config_dir() / "autopilots" / "ardupilot-rover.parm",),
+                              extra_params=self.params)
         self.fw = FirmwareLauncher(opt, self.claim)
         await self.fw.start()
         await self.op.wait_heartbeat(VEHICLE, 60.0)
@@ -278,7 +281,11 @@ async def _restart(tmp: Path) -> None:
     data = yaml.safe_load(cfg_path.read_text())
     state = tmp / "state"
     state.mkdir()
-    async with Rig(tmp, RESTART_SPEEDUP) as rig:
+    # The new process's start-up (wall seconds, more on a busy machine) must not race
+    # ArduPilot's GCS failsafe (FS_GCS_TIMEOUT 5 s after the last heartbeat, 3 s of it spent
+    # down): a restart slower than that ends in the failsafe's mode, where the companion
+    # waits for the operator by design; this test is about the resume after a fast one.
+    async with Rig(tmp, RESTART_SPEEDUP, {"FS_GCS_TIMEOUT": RESTART_GCS_TIMEOUT_S}) as rig:
         data["companion"]["link"] = f"udpin:{LOOPBACK}:{rig.companion_port}"
         cfg_path.write_text(yaml.safe_dump(data))
         log = tmp / "companion.log"
