@@ -73,16 +73,17 @@ def _along_track_mean(trace: dict[str, np.ndarray], after_s: float) -> float:
 
 def test_under_the_firmware_measured_speed_bias_the_lead_is_removed(control, vehicle):
     """Paper 5.2, `field` (its speed estimate 0.018 m/s low, as measured on the firmware),
-    one seed, 120 s: without the integral the true position leads its reference (b / k_U =
-    0.18 m at steady state); with it the mean along-track error over 60-120 s is small."""
+    one seed, 120 s: with eq (46) as printed (the paper's k_U 0.1, no integral) the true
+    position leads its reference (b / k_U = 0.18 m at steady state); with the gentle
+    controller's own loop the mean along-track error over 60-120 s is small."""
     spec = load_scenario("trajectory")
     dist = load_disturbances(spec.disturbances)
     fid, thr = load_fidelity("field"), load_thrusters()
     assert fid.sensing.velocity.bias < 0.0  # the preset this test is about
     gentle = control.with_controller("aitsmc-gentle")
     g = gentle.controller.aitsmc_gentle
-    off = replace(gentle, controller=replace(gentle.controller,
-                                             aitsmc_gentle=replace(g, k_I_x=0.0)))
+    paper_loop = replace(g, k_I_x=0.0, k_U=gentle.guidance.k_U)
+    off = replace(gentle, controller=replace(gentle.controller, aitsmc_gentle=paper_loop))
     mean = {}
     for name, cfg in (("off", off), ("on", gentle)):
         r = run_scenario(spec, cfg, vehicle, vehicle, dist, 11, duration_s=120.0, record=True,

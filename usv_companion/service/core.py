@@ -165,8 +165,9 @@ class CompanionCore:
         return self.tracker.take_record()
 
     def mission_download_pending(self) -> bool:
-        """Our download of the autopilot's mission is waiting for its replies."""
-        return self.mirror.busy
+        """Our download of the autopilot's mission (or an upload probe, a download's
+        first question) is waiting for its replies."""
+        return self.mirror.busy or self.mirror.probing
 
     # ------------------------------------------------------------------ helpers
     def _profile(self) -> AutopilotProfile:

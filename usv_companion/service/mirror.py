@@ -251,6 +251,8 @@ class MissionMirror:
         if self.client is not None:
             out += self._count(self.client.poll(now))
             self._check_done(now)
+        if self.probing and now - self.probe_sent_at > self.m.mirror_timeout_s:
+            self.probing = False  # unanswered, as a download's request would time out
         if watching and self._watch_due(now):  # an opaque id ends it at MISSION_COUNT
             out += self._download(now, known_id=self.last_id)
         elif watching and self._probe_due(now):
