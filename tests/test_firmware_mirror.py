@@ -52,9 +52,9 @@ from usv_companion.service.firmware import (
     stop_process,
 )
 from usv_companion.service.operator import Operator, upload_items
-from usv_companion.service.runner import CompanionService
+from usv_companion.service.runner import AutopilotClock, CompanionService
 from usv_companion.service.sitl import _sim_port
-from usv_companion.service.sitl_firmware import read_truth
+from usv_companion.service.sitl_firmware import at_speedup, read_truth
 from usv_companion.trajectory.from_mission import mission_to_trajectory, to_global_items
 from usv_companion.trajectory.geodesy import geodetic_to_ned
 
@@ -219,9 +219,13 @@ def test_firmware_long_engaged_run_keeps_its_mission_and_a_same_count_edit_is_jo
 async def _long_run_and_edit(tmp: Path) -> None:
     cfg = load_companion()
     async with Rig(tmp) as rig:
-        s = replace(cfg.settings, link=f"udpin:{LOOPBACK}:{rig.companion_port}",
-                    autopilot="ardupilot", timing="odometry")
-        service = CompanionService(dataclasses.replace(cfg, settings=s))
+        # as `--sitl --firmware --speedup` runs it: on the firmware's clock (a stalled test
+        # process is no stale state), the effect check widened by the speed-up
+        s = replace(at_speedup(cfg.settings, SPEEDUP), autopilot="ardupilot",
+                    link=f"udpin:{LOOPBACK}:{rig.companion_port}", timing="odometry")
+        clock = AutopilotClock((s.sysid, s.autopilot_compid))
+        service = CompanionService(dataclasses.replace(cfg, settings=s), clock=clock,
+                                   observe=clock.observe)
         traffic = MissionBytes(service)
         stop = asyncio.Event()
         task = asyncio.create_task(service.run(stop))
@@ -233,10 +237,10 @@ async def _long_run_and_edit(tmp: Path) -> None:
             await rig.arm_manual()
             await until(lambda: core.engaged, BOOT_S, "engaged")
             t_engaged = core.sample.t
-            b0, w0 = traffic.total, time.monotonic()
+            b0, w0 = traffic.total, core.sample.t  # per firmware second, as on a boat
             await until(lambda: core.sample.t - t_engaged >= STEADY_S, 3 * STEADY_S,
                         "120 s engaged")
-            rate = (traffic.total - b0) / (time.monotonic() - w0)
+            rate = (traffic.total - b0) / (core.sample.t - w0)
             events = list(core.events)
             assert not any("new mission" in e or e.startswith("disengaged") for e in events), events
             assert sum(e.startswith("engaged:") for e in events) == 1, events
@@ -250,8 +254,10 @@ async def _long_run_and_edit(tmp: Path) -> None:
                       for i, it in enumerate(items)]
             before = core.mission
             await rig.upload(edited)
-            took = await until(lambda: core.mission != before, MIRROR_WITHIN_S,
-                               "the edit mirrored")
+            t_up = core.sample.t
+            await until(lambda: core.mission != before, 10 * MIRROR_WITHIN_S, "the edit mirrored")
+            took = core.sample.t - t_up  # firmware seconds (the wall bound guards a hang)
+            assert took <= MIRROR_WITHIN_S, f"the edit mirrored {took:.1f} s after its upload"
             joined = [e for e in core.events if e.startswith("new path joined at")]
             assert joined, list(core.events)[-5:]
             assert core.engaged and not any(e.startswith("disengaged") for e in core.events)

@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from usv_companion.config.companion import CompanionConfig
+from usv_companion.config.companion import CompanionConfig, CompanionSettings
 from usv_companion.config.loader import config_dir
 from usv_companion.errors import UsageError
 from usv_companion.mavlink.link import LinkUrl
@@ -92,6 +92,16 @@ class TrueErrors:
     rms: float | None
     max: float | None
     samples: int
+
+
+def at_speedup(settings: CompanionSettings, speedup: float) -> CompanionSettings:
+    """The settings for a firmware at `speedup` N: the way from a command to its echo (this
+    process, the sockets) is wall time, N times as many firmware seconds, so the effect
+    check's window and timeout, counted on the firmware's clock, widen by N (a wrong
+    SYSID_MYGCS is still caught, within N x timeout_s of firmware time)."""
+    e = settings.effect_check
+    return dataclasses.replace(settings, effect_check=dataclasses.replace(
+        e, timeout_s=e.timeout_s * speedup, lag_s=e.lag_s * speedup))
 
 
 def read_truth(path: Path) -> dict[str, np.ndarray]:
@@ -171,16 +181,9 @@ async def _run(cfg: CompanionConfig, opt: SitlOptions, binary: Path) -> int:
             return rc
         pipes.append(asyncio.ensure_future(_drain(physics.stdout)))
         await fw.start()
-        # At a speed-up the way from a command to its echo (this process, the sockets) is
-        # wall time, N times as many firmware seconds: the effect check's window and
-        # timeout, counted on the firmware's clock, widen by N (a wrong SYSID_MYGCS is
-        # still caught, within N x timeout_s of firmware time)
-        e = cfg.settings.effect_check
-        effect = dataclasses.replace(e, timeout_s=e.timeout_s * speedup,
-                                     lag_s=e.lag_s * speedup)
         settings = dataclasses.replace(
-            cfg.settings, link=f"udpin:{LOOPBACK}:{companion_port}", autopilot="ardupilot",
-            timing="odometry" if opt.speedup else "realtime", effect_check=effect,
+            at_speedup(cfg.settings, speedup), link=f"udpin:{LOOPBACK}:{companion_port}",
+            autopilot="ardupilot", timing="odometry" if opt.speedup else "realtime",
         )
         clock: Any = time.monotonic
         observe = None
