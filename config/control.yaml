@@ -51,6 +51,7 @@ controller:
       K2: 0.1             # linear gain (eq 33)
       phi: 0.05           # boundary layer of |s|^(1/2) sign(s) [m/s]
       eps: 0.02           # boundary layer of |e|^(q/p) sign(e) [m/s]
+      sigma_0: 0.0        # surface noise [m/s] below which phi and mu do not widen
     heading:              # the AITSMC surface (eqs 39-40) with smooth laws
       alpha: 1.0
       beta: 3.5           # beta_psi (the paper: 3)
@@ -63,12 +64,15 @@ controller:
       K2: 0.1
       phi: 0.05           # [rad/s]
       eps: 0.02           # [rad]
+      sigma_0: 0.0        # [rad/s]
     T_beta: 3.0           # longest time constant of the sideslip beta's low-pass (eq 47) [s] (0: off)
     beta_noise: 0.09      # beta increment per tick [rad] at which that low-pass is half on
     T_e: 0.0              # low-pass time constant of the tracking errors [s] (0: off)
     T_f: 0.03             # low-pass time constant of the commanded forces [s] (0: off)
     noise_gain: 3.0       # phi and mu widen to sqrt(phi^2 + (c sigma_s)^2): c [-], 0 = fixed
     T_noise: 1.0          # averaging time of the surface noise sigma_s [s]
+    noise_diff: 1         # sigma_s from the surface's tick-to-tick difference (1) or its
+                          # second difference (2: blind to the surface's own smooth motion)
   aitsmc_gentle:          # aitsmc-gentle (usv_companion/control/smooth.py, docs/design.md
     # "A gentle AITSMC"): the default on ArduPilot and PX4 (config/companion.yaml
     # ardupilot.controller, px4.controller). aitsmc-smooth's structure; tuned with
@@ -85,29 +89,36 @@ controller:
       K2: 0.1
       phi: 0.05           # [m/s]
       eps: 0.02           # [m/s]
+      sigma_0: 0.0        # [m/s]
     heading:
       alpha: 1.0
-      beta: 3.5
+      beta: 3.0           # the paper's (aitsmc-smooth: 3.5)
       q: 3
       p: 5
       k_theta: 2.0
-      mu: 0.02            # [rad/s] (aitsmc-smooth: 0.05): narrow while the surface is quiet
+      mu: 0.01            # [rad/s] (aitsmc-smooth: 0.05): narrow while the surface is quiet
       K_min: 0.1
       K_max: 10.0
       K2: 1.0             # linear gain (aitsmc-smooth: 0.1): smooth authority, no chattering
-      phi: 0.02           # [rad/s] (aitsmc-smooth: 0.05)
-      eps: 0.06           # [rad] (aitsmc-smooth: 0.02)
+      phi: 0.01           # [rad/s] (aitsmc-smooth: 0.05)
+      eps: 0.02           # [rad]
+      sigma_0: 0.002      # [rad/s]: about 2x the surface's own second-difference motion
+                          # under the paper's sea with the true state (0.001 rad/s, seed
+                          # 1000); the field estimate's noise is 15-25x that (tune_gentle)
     T_beta: 3.0
     beta_noise: 0.09
     T_e: 0.0
     T_f: 0.03
-    noise_gain: 11.0      # layers widen to sqrt(phi^2 + (c sigma_s)^2) (aitsmc-smooth: 3):
-                          # a limit cycle that a late estimate starts widens them too. 11
-                          # (was 7): on the firmware c = 7 put a PWM at an end 7.9 % of the
-                          # time (field thrusters, seeds 0-9); headless field on the same
-                          # seeds: c 7 / 11 -> end 6.1 / 2.6 %, change 62 / 46 us, rms 0.073
-                          # / 0.080 m (docs/benchmarks.md, "A gentler default")
+    noise_gain: 35.0      # layers widen to sqrt(phi^2 + c^2 max(sigma_s^2 - sigma_0^2, 0))
+                          # (aitsmc-smooth: 3): a limit cycle that a late estimate starts
+                          # widens them too. python -m sim_bridge.campaign.tune_gentle
+                          # (seeds 0-99): the gentlest point with both ideal advantages kept
+                          # and <= 0.09 m on field (docs/design.md, "A gentle AITSMC")
     T_noise: 1.0
+    noise_diff: 2         # (aitsmc-smooth: 1) the second difference: noise and a late
+                          # estimate's held samples widen the layers, the surface's own
+                          # motion under the paper's sea does not (with 1 it did, and the
+                          # heading lost its 5.1 advantage over ASMC)
     thrust_rate: 0.0      # largest change of a thruster's commanded thrust [N/s] (0: none)
     # Eq (46)'s along-track loop, its own (usv_companion/guidance/tracking.py,
     # AlongTrackIntegral): an integral removes the steady lead b / k_U that a speed

@@ -19,8 +19,14 @@ from usv_companion.config.companion import load_companion
 from usv_companion.config.control import CONTROLLER_NAMES, control_from_mapping
 from usv_companion.config.loader import ConfigError, config_dir, load_yaml, to_mapping
 from usv_companion.control.registry import make_controller
-from usv_companion.control.smooth import SmoothAitsmc, smooth_gain_rate, smooth_power
+from usv_companion.control.smooth import (
+    GentleAitsmc,
+    SmoothAitsmc,
+    smooth_gain_rate,
+    smooth_power,
+)
 from usv_companion.control.types import Measurement, Reference
+from usv_companion.core.signals import curvature_power, increment_power
 from usv_companion.core.xp import FLOAT
 from usv_companion.service.tunables import CONTROLLER_PARAM, TunableState, tunables, with_value
 
@@ -188,3 +194,49 @@ def test_under_field_fidelity_it_tracks_without_the_paper_laws_saturation(contro
     assert tv["aitsmc-smooth"] < tv["aitsmc"]
     for ctl in m:
         assert m[ctl]["rms_position_error_after_30s"] < 0.2, ctl
+
+
+def test_curvature_power_sees_noise_not_the_signals_own_motion():
+    """Second differences: white noise gives what the increment gives (2 sigma^2), a
+    surface swinging at 1 Hz almost nothing, where its increment reads it as noise."""
+    rng = np.random.default_rng(5)
+    dt, T, n, sigma = 0.01, 1.0, 3000, 0.01
+    noise = rng.normal(0.0, sigma, n)
+    swing = 0.1 * np.sin(2 * np.pi * 1.0 * dt * np.arange(n))
+    for x, lo, hi in ((noise, 1.6 * sigma ** 2, 2.4 * sigma ** 2), (swing, 0.0, 1e-7)):
+        q1 = q2 = 0.0
+        seen1, seen2 = [], []
+        for k in range(2, n):
+            q1 = increment_power(q1, x[k - 1], x[k], dt, T)
+            q2 = curvature_power(q2, x[k - 2], x[k - 1], x[k], dt, T)
+            seen1.append(q1)
+            seen2.append(q2)
+        assert lo <= np.mean(seen2[n // 2:]) <= hi  # averaged over 15 s of estimates
+        if x is swing:
+            assert np.mean(seen1[n // 2:]) > 100 * hi  # the increment widens the layers
+
+
+@pytest.mark.parametrize("diff", [1, 2])
+def test_layers_widen_with_measured_noise_only_above_the_floor(control, vehicle, diff):
+    """aitsmc-gentle's heading layer: with sigma_0 above the yaw-rate noise it stays at
+    phi; with sigma_0 = 0 the same noise widens it, by either difference."""
+    g = replace(control.controller.aitsmc_gentle, noise_diff=diff)
+    rng = np.random.default_rng(1)
+    r_noise = rng.normal(0.0, 0.002, 500)
+    widths = {}
+    for floor in (0.0, 0.05):
+        gains = replace(g, heading=replace(g.heading, sigma_0=floor))
+        ctl = GentleAitsmc(gains, vehicle, FLOAT)
+        ref = Reference(0.5, 0.0, 0.0, 0.0, 0.0)
+        for r in r_noise:
+            ctl.step(0.01, ref, Measurement(0.5, 0.0, float(r), 0.0))
+        widths[floor] = ctl.layer[id(ctl.gp)][0]
+    assert widths[0.05] == pytest.approx(g.heading.phi)
+    assert widths[0.0] > 2.0 * g.heading.phi
+
+
+def test_a_bad_noise_difference_names_its_key():
+    data = load_yaml(config_dir() / "control.yaml")
+    data["controller"]["aitsmc_gentle"]["noise_diff"] = 3
+    with pytest.raises(ConfigError, match="noise_diff"):
+        control_from_mapping(data, "control.yaml")

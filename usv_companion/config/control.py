@@ -78,11 +78,13 @@ class SmoothSurgeGains(SurgeGains):
 
     phi: float
     eps: float
+    sigma_0: float  # surface noise [its unit] below which the layers do not widen
 
     def validate(self) -> None:
         super().validate()
         require_positive("phi", self.phi)
         require_positive("eps", self.eps)
+        require_nonnegative("sigma_0", self.sigma_0)
 
 
 @dataclass(frozen=True)
@@ -110,10 +112,13 @@ class SmoothAitsmcGains:
     T_f: float
     noise_gain: float  # boundary layers widen to c x the surface's measured noise
     T_noise: float  # averaging time of that noise estimate [s]
+    noise_diff: int  # it squares the surface's 1st or 2nd tick-to-tick difference
 
     def validate(self) -> None:
         require_nonnegative("noise_gain", self.noise_gain)
         require_positive("T_noise", self.T_noise)
+        if self.noise_diff not in (1, 2):
+            raise ConfigError("noise_diff", "must be 1 or 2")
         for k in ("T_beta", "T_e", "T_f"):
             require_nonnegative(k, getattr(self, k))
         require_positive("beta_noise", self.beta_noise)

@@ -3,10 +3,12 @@
 The surfaces are the paper's (eqs 29, 39) and so is the structure of the laws (32, 42):
 `SmoothAitsmc` is `Aitsmc` with its non-smooth pieces replaced. With sat(x) = clip(x,
 -1, 1), eps > 0 a boundary layer on each tracking error e, and for each surface s its
-measured noise power q_s (`IncrementPower`: mean square of the tick-to-tick increment,
-averaged over T_noise) widening the layers phi and mu by the noise gain c:
+measured noise power q_s (mean square of the tick-to-tick increment, `increment_power`,
+or of the second difference over 3, `curvature_power`: `noise_diff` 1 or 2;
+averaged over T_noise) widening the layers phi and mu by the noise gain c, where it is
+above the loop's noise floor sigma_0:
 
-    phi_s = sqrt(phi^2 + c^2 q_s),   mu_s = sqrt(mu^2 + c^2 q_s)
+    phi_s = sqrt(phi^2 + c^2 w),   mu_s = sqrt(mu^2 + c^2 w),   w = max(q_s - sigma_0^2, 0)
     e_I dot = e (e^2 + eps^2)^((q/p - 1) / 2)          smooth sign(e)|e|^(q/p)  (30, 40)
     u_a     = -K1 s (s^2 + phi_s^2)^(-1/4) - K2 s        smooth |s|^(1/2) sign(s)  (33, 43)
     K1 dot  = k_theta sat(|s| / mu_s - 1),  K_min <= K1 <= K_max            (34, smoothed)
@@ -27,7 +29,7 @@ from usv_companion.config.control import GentleAitsmcGains, SmoothAitsmcGains, S
 from usv_companion.config.vehicle import VehicleParams
 from usv_companion.control.aitsmc import Aitsmc
 from usv_companion.control.allocation import Allocator
-from usv_companion.core.signals import increment_power
+from usv_companion.core.signals import curvature_power, increment_power
 from usv_companion.core.xp import Namespace
 
 
@@ -51,13 +53,14 @@ class SmoothAitsmc(Aitsmc):
 
     name = "aitsmc-smooth"
     STATE = (*Aitsmc.STATE, "e_u_f", "e_psi_f", "edot_psi_f", "tau_u_f", "tau_r_f",
-             "q_u", "q_psi", "s_u_last", "s_psi_last")
+             "q_u", "q_psi", "s_u_last", "s_psi_last", "s_u_last2", "s_psi_last2")
 
     def __init__(self, gains: SmoothAitsmcGains, vp: VehicleParams, xp: Namespace) -> None:
         super().__init__(gains, vp, xp)
         self.T_beta, self.beta_noise = gains.T_beta, gains.beta_noise  # for the pipeline
         self.T_e, self.T_f = gains.T_e, gains.T_f
         self.c_noise, self.T_noise = gains.noise_gain, gains.T_noise
+        self.noise_diff = gains.noise_diff
         for k in self.STATE[len(Aitsmc.STATE):]:  # filter and noise states, set on engaging
             setattr(self, k, 0.0)
         self.layer: dict[int, tuple[Any, Any]] = {}
@@ -68,20 +71,30 @@ class SmoothAitsmc(Aitsmc):
         return smooth_power(e, a, g.eps, self.xp)
 
     def _observe(self, dt: float, s_u: Any, s_psi: Any, first: bool) -> None:
-        """Noise power q of each surface (mean-square tick increment) -> layer widths."""
-        xp, c2 = self.xp, self.c_noise * self.c_noise
+        """Noise power q of each surface (mean square of its 1st or 2nd tick difference,
+        `noise_diff`) -> layer widths."""
         if first:
             self.q_u, self.q_psi = 0.0 * s_u, 0.0 * s_psi
-        else:
+            self.s_u_last2, self.s_psi_last2 = s_u + 0.0, s_psi + 0.0
+        elif self.noise_diff == 1:
             self.q_u = increment_power(self.q_u, self.s_u_last, s_u, dt, self.T_noise)
             self.q_psi = increment_power(self.q_psi, self.s_psi_last, s_psi, dt, self.T_noise)
+        else:  # the surface's own motion (a disturbance it rejects) does not widen it
+            self.q_u = curvature_power(self.q_u, self.s_u_last2, self.s_u_last, s_u, dt,
+                                       self.T_noise)
+            self.q_psi = curvature_power(self.q_psi, self.s_psi_last2, self.s_psi_last,
+                                         s_psi, dt, self.T_noise)
+        if not first:
+            self.s_u_last2, self.s_psi_last2 = self.s_u_last, self.s_psi_last
         self.s_u_last, self.s_psi_last = s_u, s_psi
-        self.layer = {  # (phi, mu) of each loop for this tick
-            id(self.gu): (xp.sqrt(self.gu.phi ** 2 + c2 * self.q_u),
-                          xp.sqrt(self.gu.mu ** 2 + c2 * self.q_u)),
-            id(self.gp): (xp.sqrt(self.gp.phi ** 2 + c2 * self.q_psi),
-                          xp.sqrt(self.gp.mu ** 2 + c2 * self.q_psi)),
-        }
+        self.layer = {id(g): self._widths(g, q) for g, q in ((self.gu, self.q_u),
+                                                             (self.gp, self.q_psi))}
+
+    def _widths(self, g: SmoothSurgeGains, q: Any) -> tuple[Any, Any]:
+        """(phi_s, mu_s) of one loop this tick: widened by the noise above its floor."""
+        xp = self.xp
+        w2 = self.c_noise * self.c_noise * xp.maximum(q - g.sigma_0 * g.sigma_0, 0.0)
+        return xp.sqrt(g.phi ** 2 + w2), xp.sqrt(g.mu ** 2 + w2)
 
     def _aux(self, K1: Any, s: Any, g: SmoothSurgeGains) -> Any:  # type: ignore[override]
         phi = self.layer[id(g)][0]

@@ -11,6 +11,17 @@ def increment_power(q: Any, last: Any, x: Any, dt: float, T: float) -> Any:
     return q + dt / (T + dt) * (d * d - q)
 
 
+def curvature_power(q: Any, last2: Any, last: Any, x: Any, dt: float, T: float) -> Any:
+    """One step of the running mean square of x's second difference, divided by 3.
+
+    White noise of standard deviation sigma gives (x - 2 last + last2)^2 = 6 sigma^2 on
+    average, so q ~ 2 sigma^2 as `increment_power` gives; a signal's own smooth motion
+    adds only (xddot dt^2)^2, a factor (omega dt)^2 below its increment's (xdot dt)^2.
+    """
+    d = x - 2.0 * last + last2
+    return q + dt / (T + dt) * (d * d / 3.0 - q)
+
+
 class IncrementPower:
     """Running mean square q of a signal's tick-to-tick increment (first-order, time T).
 
