@@ -240,3 +240,19 @@ def test_a_bad_noise_difference_names_its_key():
     data["controller"]["aitsmc_gentle"]["noise_diff"] = 3
     with pytest.raises(ConfigError, match="noise_diff"):
         control_from_mapping(data, "control.yaml")
+
+
+def test_gentle_keeps_the_paper_advantage_in_both_settings(control, vehicle):
+    """The default on real autopilots, in the paper's ideal setting (4 seeds, one batch
+    each): at least 90 % of AITSMC's mean advantage over ASMC in 5.1's iae_psi and in
+    5.2's position error (the 10 000-seed figures: docs/benchmarks.md)."""
+    seeds = [7, 12, 31, 44]
+    for scenario, key in (("speed-heading", "iae_psi"),
+                          ("trajectory", "rms_position_error_after_30s")):
+        spec = load_scenario(scenario)
+        dist = load_disturbances(spec.disturbances)
+        mean = {ctl: float(np.mean(run_scenario(spec, control.with_controller(ctl), vehicle,
+                                                vehicle, dist, seeds).metrics[key]))
+                for ctl in ("aitsmc", "asmc", "aitsmc-gentle")}
+        kept = (mean["asmc"] - mean["aitsmc-gentle"]) / (mean["asmc"] - mean["aitsmc"])
+        assert kept >= 0.9, (scenario, mean)
