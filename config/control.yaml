@@ -109,11 +109,12 @@ controller:
     beta_noise: 0.09
     T_e: 0.0
     T_f: 0.03
-    noise_gain: 35.0      # layers widen to sqrt(phi^2 + c^2 max(sigma_s^2 - sigma_0^2, 0))
-                          # (aitsmc-smooth: 3): a limit cycle that a late estimate starts
-                          # widens them too. python -m sim_bridge.campaign.tune_gentle
-                          # (seeds 0-99): the gentlest point with both ideal advantages kept
-                          # and <= 0.09 m on field (docs/design.md, "A gentle AITSMC")
+    noise_gain: 100.0     # layers widen to sqrt(phi^2 + c^2 max(sigma_s^2 - sigma_0^2, 0))
+                          # (aitsmc-smooth: 3): a noisy or late estimate makes the heading
+                          # law nearly linear, the true state leaves it sharp.
+                          # python -m sim_bridge.campaign.tune_gentle (seeds 0-99): the
+                          # gentlest point of c = 40..100 with both ideal advantages kept
+                          # and <= 0.095 m on field (docs/design.md, "A gentle AITSMC")
     T_noise: 1.0
     noise_diff: 2         # (aitsmc-smooth: 1) the second difference: noise and a late
                           # estimate's held samples widen the layers, the surface's own
