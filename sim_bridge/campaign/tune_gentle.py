@@ -18,8 +18,9 @@ advantage over ASMC in both of the paper's settings (5.2: the mean position erro
 pwm_end_fraction is at most MAX_END and its mean pwm_change_per_100ms_us at most
 MAX_CHANGE_US (issue 17's firmware targets, 5 % and 100 us, with margin), and on `field`
 its mean position error is at most MAX_FIELD_POS (issue 17's 0.10 m on the firmware,
-with 5 % margin: on seeds 1000-1019 the firmware tracked 0.93x of headless `field`). Admissible points rank by their mean PWM change over the four estimates:
-the gentlest point that still tracks. The evaluation campaigns use seeds from 1000
+with 5 % margin: on seeds 1000-1019 the firmware tracked at 0.93-0.96x of headless
+`field`). Admissible points rank by their mean PWM change over the four estimates: the
+gentlest point that still tracks. The evaluation campaigns use seeds from 1000
 (docs/campaigns.md): tuning never sees them.
 """
 
