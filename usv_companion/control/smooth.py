@@ -76,19 +76,20 @@ class SmoothAitsmc(Aitsmc):
         if first:
             self.q_u, self.q_psi = 0.0 * s_u, 0.0 * s_psi
             self.s_u_last2, self.s_psi_last2 = s_u + 0.0, s_psi + 0.0
-        elif self.noise_diff == 1:
-            self.q_u = increment_power(self.q_u, self.s_u_last, s_u, dt, self.T_noise)
-            self.q_psi = increment_power(self.q_psi, self.s_psi_last, s_psi, dt, self.T_noise)
-        else:  # the surface's own motion (a disturbance it rejects) does not widen it
-            self.q_u = curvature_power(self.q_u, self.s_u_last2, self.s_u_last, s_u, dt,
-                                       self.T_noise)
-            self.q_psi = curvature_power(self.q_psi, self.s_psi_last2, self.s_psi_last,
-                                         s_psi, dt, self.T_noise)
-        if not first:
+        else:
+            self.q_u = self._noise(self.q_u, self.s_u_last2, self.s_u_last, s_u, dt)
+            self.q_psi = self._noise(self.q_psi, self.s_psi_last2, self.s_psi_last, s_psi, dt)
             self.s_u_last2, self.s_psi_last2 = self.s_u_last, self.s_psi_last
         self.s_u_last, self.s_psi_last = s_u, s_psi
         self.layer = {id(g): self._widths(g, q) for g, q in ((self.gu, self.q_u),
                                                              (self.gp, self.q_psi))}
+
+    def _noise(self, q: Any, last2: Any, last: Any, s: Any, dt: float) -> Any:
+        """One step of a surface's noise power; the second difference (noise_diff 2) is
+        blind to the surface's own smooth motion (a disturbance it rejects)."""
+        if self.noise_diff == 1:
+            return increment_power(q, last, s, dt, self.T_noise)
+        return curvature_power(q, last2, last, s, dt, self.T_noise)
 
     def _widths(self, g: SmoothSurgeGains, q: Any) -> tuple[Any, Any]:
         """(phi_s, mu_s) of one loop this tick: widened by the noise above its floor."""
