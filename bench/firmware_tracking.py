@@ -93,6 +93,36 @@ def analyse(ticks: np.ndarray, truth: dict[str, np.ndarray],
     out["sample_gap_s"] = {"median": float(np.median(gaps)), "p99": float(np.percentile(gaps, 99)),
                            "max": float(np.max(gaps)), "over_0.05": int(np.sum(gaps > 0.05))}
     out["ticks"] = len(t)
+    out["onset"] = onset_lags(ticks, truth)
+    return out
+
+
+ONSET_WINDOWS_S = ((0.0, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, 8.0), (8.0, 16.0), (30.0, 200.0))
+ONSET_LAGS_MS = range(-50, 501, 5)
+ONSET_CHANNELS = {"x": "north", "y": "east", "psi": "psi", "u": "u", "v": "v", "r": "r"}
+
+
+def onset_lags(ticks: np.ndarray, truth: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Each estimate channel's delay behind the truth in windows of path time from the
+    engagement: the lag that minimises the error's variance (its bias, and the frames'
+    offset, left out), the error's mean and spread at that lag, and the error's mean at
+    the sample's stamp."""
+    c = sf.COL
+    t, ts = ticks[:, c["t"]], ticks[:, c["sample_t"]]
+    out: dict[str, Any] = {}
+    for ch, col in ONSET_CHANNELS.items():
+        rows = []
+        for lo, hi in ONSET_WINDOWS_S:
+            w = (t >= lo) & (t < hi) & (ts >= truth["t"][0]) & (ts <= truth["t"][-1])
+            if not np.any(w):
+                continue
+            got, at, true = ticks[w, c[ch]], ts[w], truth[col]
+            errs = {ms: got - np.interp(at - ms / 1e3, truth["t"], true) for ms in ONSET_LAGS_MS}
+            lag = min(errs, key=lambda ms: float(np.var(errs[ms])))
+            e = errs[lag]
+            rows.append({"window_s": [lo, hi], "lag_ms": lag, "mean": float(e.mean()),
+                         "std": float(e.std()), "mean_at_stamp": float(errs[0].mean())})
+        out[ch] = rows
     return out
 
 

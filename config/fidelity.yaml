@@ -64,12 +64,20 @@ presets:
                                  # on a loop tick, the RC override sent in reply reaches the
                                  # outputs on a later one (was 0.02, one 50 Hz period, a guess);
                                  # on the 100 Hz tick grid: 4 ticks
+      onset_s: 11.0              # measured: for the first 10-12 s after the companion
+                                 # engages, EKF3's velocity runs 0.21-0.25 s behind the truth
+                                 # (surge), then within 0.02 s (bench/firmware_tracking.py,
+                                 # "onset", seeds 1000, 1010, 1013: docs/design.md "The
+                                 # estimate's start-up"); the *onset_lag_s values hold until
+                                 # then. Not seen in the AUTO runs above: AUTO accelerates
+                                 # gently, the companion at full thrust
       position:                  # north and east, each [m]
         sigma: 0.016             # measured rms per axis 0.013-0.018 m (of it a bias over a
                                  # run of -0.012..-0.015 m north, +0.008 m east: the EKF's
                                  # along-track position behind the boat), taken as noise
         correlation_s: 7.0       # measured 1/e time of the error 5.2-11.3 s
         lag_s: 0.015             # measured best time shift 0.005-0.0225 s
+        onset_lag_s: 0.045       # measured over the onset: median 0.040 (north), 0.055 (east)
       heading:
         sigma: 0.0018            # measured spread 0.0016-0.0019 rad
         correlation_s: 12.0      # measured 2.2-13.8 s
@@ -78,6 +86,7 @@ presets:
       velocity:                  # body u [m/s] (and v where `sway` is not given)
         sigma: 0.006             # measured spread 0.005-0.007 m/s about the bias (rms 0.019)
         correlation_s: 5.0       # measured 3.4-6.6 s
+        onset_lag_s: 0.23        # measured over the onset: 0.20-0.25 s in every 2 s window
         bias: -0.018             # measured -0.018 m/s on every seed: the speed reads 3.6 %
                                  # low at 0.5 m/s (the boat runs b / k_U ahead of its
                                  # reference under eq 46 without an along-track integral)
@@ -85,6 +94,7 @@ presets:
         sigma: 0.010             # measured spread 0.009-0.011 m/s about the bias (rms 0.013)
         correlation_s: 2.0       # measured 1.5-2.2 s
         bias: 0.009              # measured +0.009 m/s on every seed
+        onset_lag_s: 0.15        # measured over the onset: median 0.15 s (windows -0.05-0.48)
       yaw_rate:
         sigma: 0.005             # measured 0.0047-0.0051 rad/s about the lagged truth
         correlation_s: 0.04      # measured 0.04 s (one to two samples)

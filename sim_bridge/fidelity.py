@@ -51,13 +51,23 @@ class ChannelNoise:
     correlation_s: float = 0.0  # 0: white (independent per sample)
     bias: float = 0.0
     lag_s: float = 0.0
+    onset_lag_s: float | None = None  # the lag over the Sensing's onset_s (None: lag_s)
+
+    @property
+    def start_lag_s(self) -> float:
+        """The lag over the estimator's start-up (`Sensing.onset_s`)."""
+        return self.lag_s if self.onset_lag_s is None else self.onset_lag_s
 
     def validate(self) -> None:
         require_nonnegative("sigma", self.sigma)
         require_nonnegative("correlation_s", self.correlation_s)
-        require_nonnegative("lag_s", self.lag_s)
-        if self.lag_s > MAX_LATENCY_S:
-            raise ConfigError("lag_s", f"must be <= {MAX_LATENCY_S} s, got {self.lag_s}")
+        for key in ("lag_s", "onset_lag_s"):
+            value = getattr(self, key)
+            if value is None:
+                continue
+            require_nonnegative(key, value)
+            if value > MAX_LATENCY_S:
+                raise ConfigError(key, f"must be <= {MAX_LATENCY_S} s, got {value}")
         if not math.isfinite(self.bias):
             raise ConfigError("bias", f"must be finite, got {self.bias}")
 
@@ -70,6 +80,7 @@ class Sensing:
     rate_hz: float = 100.0
     latency_s: float = 0.0
     loop_rate_hz: float = 0.0  # the autopilot's main loop: samples leave on its ticks; 0: any tick
+    onset_s: float = 0.0  # from the start of the run: each channel lags onset_lag_s, not lag_s
     position: ChannelNoise = ChannelNoise()
     heading: ChannelNoise = ChannelNoise()
     velocity: ChannelNoise = ChannelNoise()  # body u, and v unless `sway` is given
@@ -80,6 +91,7 @@ class Sensing:
         require_positive("rate_hz", self.rate_hz)
         require_nonnegative("latency_s", self.latency_s)
         require_nonnegative("loop_rate_hz", self.loop_rate_hz)
+        require_nonnegative("onset_s", self.onset_s)
         if 0.0 < self.loop_rate_hz < self.rate_hz:
             raise ConfigError("loop_rate_hz", f"must be >= rate_hz ({self.rate_hz:g}) or 0, "
                                               f"got {self.loop_rate_hz:g}")

@@ -6,10 +6,11 @@ L > 0 a sample leaves only on a tick of the autopilot's main loop (j = floor(k d
 increments) and on the loop ticks where the stream's period starts
 (floor(j f / L) increments): ArduPilot at 40 Hz on its 50 Hz loop sends 4 samples
 of 5 loop ticks, 20-20-20-40 ms apart. Channel c of a sample taken at tick k is the
-true value `lag_s` (whole ticks) before it, plus a constant `bias`, plus the channel's
-error, and the companion receives the sample `latency_s` later (whole ticks). The
-error of each channel (x, y, psi, u, v, r) is a first-order Gauss-Markov sequence
-over the samples,
+true value `lag_s` (whole ticks) before it (`onset_lag_s` on the ticks of the run's first
+`onset_s`: the estimator's start-up, measured on ArduPilot's EKF3), plus a constant
+`bias`, plus the channel's error, and the companion receives the sample `latency_s`
+later (whole ticks). The error of each channel (x, y, psi, u, v, r) is a first-order
+Gauss-Markov sequence over the samples,
     e_0 = sigma w_0,   e_j = a e_(j-1) + sigma sqrt(1 - a^2) w_j,   a = exp(-T_s / T_c),
 stationary with standard deviation sigma (T_c = 0: white, a = 0), w_j standard normal,
 T_s = 1 / rate_hz.
@@ -150,10 +151,14 @@ class StateEstimate:
         self.draws = SensorDraws(seeds, batch) if self.noisy else None
         on = self.enabled
         self.lag_ticks = tuple(int(round(n.lag_s / dt)) if on else 0 for n in noises)
+        self.onset_lag_ticks = tuple(int(round(n.start_lag_s / dt)) if on else 0
+                                     for n in noises)
+        self.onset_ticks = int(round(params.onset_s / dt)) if on else 0
         bias = [n.bias if on else 0.0 for n in noises]
         self.bias: Any = (np.asarray(bias, dtype=float)[:, None] if batch else tuple(bias))
         self.biased = any(b != 0.0 for b in bias)
-        self._history: deque[Any] = deque(maxlen=max(self.lag_ticks) + 1)
+        self._history: deque[Any] = deque(
+            maxlen=max(*self.lag_ticks, *self.onset_lag_ticks) + 1)
         self.error: Any = None
         self._queue: deque[tuple[int, BoatState, Any]] = deque()
         self.state: BoatState | None = None
@@ -161,23 +166,29 @@ class StateEstimate:
         self.sample_k = -1
         self.delivered = 0
 
-    def _lagged(self) -> Any:
-        """The true channels, each `lag_s` before now: (6, N) for a batch, else a tuple
-        (the oldest state kept stands in before the history is that long)."""
+    def _lags(self, k: int) -> tuple[int, ...]:
+        """Each channel's lag in ticks at tick k (the start-up's until `onset_s`)."""
+        return self.onset_lag_ticks if k < self.onset_ticks else self.lag_ticks
+
+    def _lagged(self, lags: tuple[int, ...]) -> Any:
+        """The true channels, each `lags` ticks before now: (6, N) for a batch, else a
+        tuple (the oldest state kept stands in before the history is that long)."""
         h = self._history
-        rows = [h[max(len(h) - 1 - lag, 0)][i] for i, lag in enumerate(self.lag_ticks)]
+        rows = [h[max(len(h) - 1 - lag, 0)][i] for i, lag in enumerate(lags)]
         return np.stack(rows) if self.batch else tuple(rows)
 
-    def _measure(self, z: Any) -> tuple[BoatState, Any]:
-        """The measured state, and for a batch the same as one (6, N) block (else None)."""
+    def _measure(self, k: int, z: Any) -> tuple[BoatState, Any]:
+        """The measured state at tick k, and for a batch the same as one (6, N) block
+        (else None)."""
         n = len(CHANNELS)
-        lagged = any(self.lag_ticks)
+        lags = self._lags(k)
+        lagged = any(lags)
         if self.draws is None and not (lagged or self.biased):
             if self.batch:  # rows of the plant's (13, N) state, which changes in place
                 block = z[:n].copy() if self.delay_ticks else z[:n]
                 return BoatState(*block), block
             return BoatState(*[z[i] for i in range(n)]), None
-        zt = self._lagged() if lagged else (z[:n] if self.batch else tuple(z[:n]))
+        zt = self._lagged(lags) if lagged else (z[:n] if self.batch else tuple(z[:n]))
         if self.draws is not None:
             w = self.draws.next()
             self.error = (self.errors.first(w) if self.error is None
@@ -196,7 +207,7 @@ class StateEstimate:
             self._history.append(z[: len(CHANNELS)].copy() if self.batch
                                  else tuple(z[: len(CHANNELS)]))
         if takes_sample(k, self.rate_hz, self.dt, self.loop_rate_hz):
-            self._queue.append((k, *self._measure(z)))
+            self._queue.append((k, *self._measure(k, z)))
         if self._queue and self._queue[0][0] + self.delay_ticks <= k:
             self.sample_k, self.state, self.block = self._queue.popleft()
             self.delivered += 1
@@ -212,6 +223,7 @@ class EstimateStream:
     is the plant's), for the telemetry builders in place of the plant's `z`. The estimate
     has the preset's errors and latency but is updated every physics step: how often it
     is sent is the simulated autopilot's stream rate (its personality), not `rate_hz`.
+    The start-up lag (`onset_s`) runs from the simulator's start, not from an engagement.
     """
 
     def __init__(self, params: Sensing, seed: int, dt: float, z0: Sequence[float]) -> None:

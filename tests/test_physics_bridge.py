@@ -44,7 +44,8 @@ def thrusters():
 
 def make(vehicle, thrusters, preset: str = "calm", hold: bool = False, seed: int = 0):
     dist = load_disturbances(preset)
-    return JsonPhysics(lambda: Boat(vehicle, dist, thrusters, seed), 1, 3, NEUTRAL, hold)
+    span = (int(thrusters.table.pwm[0]), int(thrusters.table.pwm[-1]))
+    return JsonPhysics(lambda: Boat(vehicle, dist, thrusters, seed), 1, 3, NEUTRAL, hold, span)
 
 
 def reply(raw: bytes | None) -> dict:
@@ -157,17 +158,27 @@ def test_hold_until_thrust_ignores_boot_glitches(vehicle, thrusters) -> None:
     for _ in range(RATE):  # a second at neutral: current and wind do not move it
         d = reply(ph.handle(packet(k)))
         k += 1
-    glitch = int(0.5 * HOLD_RELEASE_S * RATE)
-    for _ in range(glitch):  # the outputs' short pulse while the firmware boots
+    # the outputs' 1000 us while the firmware loads its parameters (20 ms measured; here
+    # ten times the release time): below the thrust table, not a command
+    for _ in range(int(10 * HOLD_RELEASE_S * RATE)):
         ph.handle(packet(k, 1000, 1000))
+        k += 1
+    for _ in range(int(0.5 * HOLD_RELEASE_S * RATE)):  # an in-range pulse shorter than it
+        ph.handle(packet(k, 1700, 1700))
         k += 1
     d = reply(ph.handle(packet(k)))
     k += 1
     assert ph.held and d["position"] == [0, 0, 0] and ph.boat.t == 0.0
-    for _ in range(int(2 * HOLD_RELEASE_S * RATE)):
+    for n in range(int(2 * HOLD_RELEASE_S * RATE)):
         d = reply(ph.handle(packet(k, 1700, 1700)))
         k += 1
-    assert not ph.held and d["position"][0] > 0.0 and ph.boat.t > 0.0
+        if n < int(HOLD_RELEASE_S * RATE) - 1:
+            assert ph.held, n
+    assert not ph.held and ph.boat.t > 0.0
+    for _ in range(RATE // 10):
+        d = reply(ph.handle(packet(k, 1700, 1700)))
+        k += 1
+    assert d["position"][0] > 0.0
 
 
 def test_same_seed_same_sea(vehicle, thrusters) -> None:

@@ -47,6 +47,19 @@ def test_channel_lag_takes_the_truth_that_many_ticks_earlier():
         assert r == max(k - 5, 0)
 
 
+def test_the_estimators_start_up_lag_holds_for_onset_s_then_the_steady_lag():
+    """EKF3's velocity behind the truth for the first seconds after engaging (measured)."""
+    s = Sensing(True, rate_hz=50.0, onset_s=1.0, velocity=ChannelNoise(lag_s=0.0, onset_lag_s=0.2),
+                yaw_rate=ChannelNoise(lag_s=0.05))
+    est = StateEstimate(s, 1, False, DT, FLOAT)
+    rows = _delivered(est, 300, lambda k: (float(k),) * 6 + (0.0,) * 7)
+    assert len(rows) == 150
+    for k, (x, _, _, u, v, r) in rows:
+        assert x == k
+        assert r == max(k - 5, 0)  # no onset_lag_s: its lag_s throughout
+        assert (u, v) == ((max(k - 20, 0),) * 2 if k < 100 else (k, k))
+
+
 def test_bias_is_added_to_its_channel_only():
     s = Sensing(True, rate_hz=50.0, heading=ChannelNoise(bias=0.0165))
     est = StateEstimate(s, 1, False, DT, FLOAT)
@@ -74,6 +87,10 @@ def test_loop_rate_below_the_stream_rate_is_refused_by_name():
         from_mapping(Sensing, {"enabled": True, "rate_hz": 40.0, "loop_rate_hz": 30.0}, "s")
     with pytest.raises(ConfigError, match="lag_s"):
         from_mapping(ChannelNoise, {"lag_s": -0.1}, "c")
+    with pytest.raises(ConfigError, match="onset_lag_s"):
+        from_mapping(ChannelNoise, {"onset_lag_s": 2.0}, "c")
+    with pytest.raises(ConfigError, match="onset_s"):
+        from_mapping(Sensing, {"enabled": True, "onset_s": -1.0}, "s")
 
 
 def test_ideal_is_untouched():

@@ -19,9 +19,11 @@ specific force an accelerometer measures, gravity included: a level boat at rest
 The boat is `sim_bridge.physics.boat.Boat`; the PWM of the two wired outputs (the
 simulator's `wiring` for ArduPilot) drives its ESCs. With `hold_until_thrust` the boat
 and its disturbances stay at t = 0 until a wired output first leaves neutral (as
-`usv-sim serve --start-paused` holds it until armed; a pulse shorter than
-HOLD_RELEASE_S, as the outputs give while the firmware loads its parameters, does not
-count), so a run on the firmware meets the
+`usv-sim serve --start-paused` holds it until armed). What counts is a pulse inside
+`command_range` (the thrust table's PWM span) for HOLD_RELEASE_S: the 1000 us the
+outputs give for 20 ms while the firmware loads its parameters is below the table and
+does not count; the companion's first command starts the boat within one control tick,
+as the headless scenario starts it at once. So a run on the firmware meets the
 same sea as the headless scenario of the same seed while the firmware boots and its
 estimator settles.
 """
@@ -41,7 +43,7 @@ MAGIC_32 = 29569
 HEADER = struct.Struct("<HHI")
 PACKETS = {MAGIC_16: struct.Struct("<HHI16H"), MAGIC_32: struct.Struct("<HHI32H")}
 GRAVITY = 9.80665  # m/s^2, ArduPilot's GRAVITY_MSS
-HOLD_RELEASE_S = 0.1  # thrust this long (physics time) ends the hold: boot glitches do not
+HOLD_RELEASE_S = 0.01  # a command this long (physics time) ends the hold: one control tick
 STAMP_FORMAT = "{:.9f}"
 US_PER_S = 1_000_000
 STAMP_MARGIN_US = 0.5  # each timestamp step exceeds the whole microseconds meant by this
@@ -117,10 +119,12 @@ class JsonPhysics:
     """`handle(packet) -> reply | None`; `truth` is the row of the latest new frame."""
 
     def __init__(self, new_boat: Callable[[], Boat], port_output: int, stbd_output: int,
-                 neutral_pwm: int, hold_until_thrust: bool = False) -> None:
+                 neutral_pwm: int, hold_until_thrust: bool = False,
+                 command_range: tuple[int, int] | None = None) -> None:
         self.new_boat = new_boat
         self.outputs = (port_output - 1, stbd_output - 1)
         self.neutral = neutral_pwm
+        self.command_range = command_range  # PWM that ends the hold (None: any pulse)
         self.hold_until_thrust = hold_until_thrust
         self.ignored: Counter[str] = Counter()
         self.restarts = 0
@@ -167,7 +171,7 @@ class JsonPhysics:
         dt = (self.clock.us - self.t_us) / US_PER_S
         self.t_us = self.clock.us
         if self.held:
-            off = any(v not in (NO_PULSE, self.neutral) for v in pwm)
+            off = any(self._command(v) for v in pwm)
             self.thrust_for = self.thrust_for + dt if off else 0.0
             self.held = self.thrust_for < HOLD_RELEASE_S
         if not self.held:
@@ -182,3 +186,10 @@ class JsonPhysics:
             k.v_north, k.v_east, pwm[0], pwm[1], T[0], T[1],
         )
         return self.last_reply
+
+    def _command(self, pwm: int) -> bool:
+        """A pulse that asks for thrust: off neutral, inside `command_range`."""
+        if pwm in (NO_PULSE, self.neutral):
+            return False
+        r = self.command_range
+        return r is None or r[0] <= pwm <= r[1]
