@@ -65,7 +65,7 @@ presets:
                                  # outputs on a later one (was 0.02, one 50 Hz period, a guess);
                                  # on the 100 Hz tick grid: 4 ticks
       onset_s: 11.0              # measured: for the first 10-12 s after the companion
-                                 # engages, EKF3's velocity runs 0.21-0.25 s behind the truth
+                                 # engages, EKF3's velocity runs 0.20-0.25 s behind the truth
                                  # (surge), then within 0.02 s (bench/firmware_tracking.py,
                                  # "onset", seeds 1000, 1010, 1013: docs/design.md "The
                                  # estimate's start-up"); the *onset_lag_s values hold until
