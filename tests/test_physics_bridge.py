@@ -44,8 +44,7 @@ def thrusters():
 
 def make(vehicle, thrusters, preset: str = "calm", hold: bool = False, seed: int = 0):
     dist = load_disturbances(preset)
-    span = (int(thrusters.table.pwm[0]), int(thrusters.table.pwm[-1]))
-    return JsonPhysics(lambda: Boat(vehicle, dist, thrusters, seed), 1, 3, NEUTRAL, hold, span)
+    return JsonPhysics(lambda: Boat(vehicle, dist, thrusters, seed), 1, 3, NEUTRAL, hold)
 
 
 def reply(raw: bytes | None) -> dict:

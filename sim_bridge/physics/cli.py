@@ -42,8 +42,7 @@ def cmd_physics(args: argparse.Namespace) -> int:
     wiring = settings.wiring["ardupilot"]
     physics = JsonPhysics(lambda: Boat(vp, dist, thrusters, seed, fidelity.thrusters),
                           wiring.port, wiring.stbd, int(thrusters.neutral_pwm),
-                          args.hold_until_thrust,
-                          (int(thrusters.table.pwm[0]), int(thrusters.table.pwm[-1])))
+                          args.hold_until_thrust)
     if args.truth_log is not None:
         try:
             args.truth_log.parent.mkdir(parents=True, exist_ok=True)

@@ -20,7 +20,7 @@ The boat is `sim_bridge.physics.boat.Boat`; the PWM of the two wired outputs (th
 simulator's `wiring` for ArduPilot) drives its ESCs. With `hold_until_thrust` the boat
 and its disturbances stay at t = 0 until a wired output first leaves neutral (as
 `usv-sim serve --start-paused` holds it until armed). What counts is a pulse inside
-`command_range` (the thrust table's PWM span) for HOLD_RELEASE_S: the 1000 us the
+the boat's thrust table (its first to last PWM) for HOLD_RELEASE_S: the 1000 us the
 outputs give for 20 ms while the firmware loads its parameters is below the table and
 does not count; the companion's first command starts the boat within one control tick,
 as the headless scenario starts it at once. So a run on the firmware meets the
@@ -119,12 +119,10 @@ class JsonPhysics:
     """`handle(packet) -> reply | None`; `truth` is the row of the latest new frame."""
 
     def __init__(self, new_boat: Callable[[], Boat], port_output: int, stbd_output: int,
-                 neutral_pwm: int, hold_until_thrust: bool = False,
-                 command_range: tuple[int, int] | None = None) -> None:
+                 neutral_pwm: int, hold_until_thrust: bool = False) -> None:
         self.new_boat = new_boat
         self.outputs = (port_output - 1, stbd_output - 1)
         self.neutral = neutral_pwm
-        self.command_range = command_range  # PWM that ends the hold (None: any pulse)
         self.hold_until_thrust = hold_until_thrust
         self.ignored: Counter[str] = Counter()
         self.restarts = 0
@@ -188,8 +186,6 @@ class JsonPhysics:
         return self.last_reply
 
     def _command(self, pwm: int) -> bool:
-        """A pulse that asks for thrust: off neutral, inside `command_range`."""
-        if pwm in (NO_PULSE, self.neutral):
-            return False
-        r = self.command_range
-        return r is None or r[0] <= pwm <= r[1]
+        """A pulse that asks for thrust: off neutral, inside the boat's thrust table."""
+        table = self.boat.thrusters.table.pwm
+        return pwm not in (NO_PULSE, self.neutral) and table[0] <= pwm <= table[-1]
